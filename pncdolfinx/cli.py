@@ -1,0 +1,115 @@
+"""The ``pnc`` command line.
+
+::
+
+    pnc mesh CONFIG [-o OUTDIR]      # mesh a device: .msh, XDMF, PNG picture, JSON summary
+
+Every command reads a TOML config (see :mod:`pncdolfinx.config`) and writes its results
+under an output folder (default ``results/<config name>/``). Only rank 0 prints and writes
+the small files; errors in the input are reported as one line, not a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+
+from pncdolfinx.params import ParameterError
+
+__all__ = ["main"]
+
+
+def _comm():
+    from mpi4py import MPI
+
+    from pncdolfinx import _stack  # noqa: F401
+
+    return MPI.COMM_WORLD
+
+
+def _say(comm, *args) -> None:
+    if comm.rank == 0:
+        print(*args, flush=True)
+
+
+def _outdir(args, comm) -> Path:
+    out = Path(args.output) if args.output else Path("results") / Path(args.config).stem
+    if comm.rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+    comm.barrier()
+    return out
+
+
+def cmd_mesh(args) -> int:
+    """Mesh a device, write the mesh, its picture and a JSON summary."""
+    from pncdolfinx.config import load_config
+
+    comm = _comm()
+    cfg = load_config(args.config)
+    layout = cfg.layout()
+    out = _outdir(args, comm)
+    from pncdolfinx.meshing import create_mesh
+
+    n_holes = len(layout.holes()[0])
+    _say(comm, f"meshing {layout.name}: {n_holes} holes, "
+               f"box {layout.box.x1 - layout.box.x0:g} a x {layout.box.y1 - layout.box.y0:g} a")
+    t0 = time.perf_counter()
+    dm = create_mesh(layout, cfg.resolution, comm, cache=args.cache, verbose=args.verbose)
+    summary = dm.summary()
+    _say(comm, f"  {summary['cells']} cells, {summary['vertices']} vertices "
+               f"({'from cache' if summary['cached'] else 'meshed'} in "
+               f"{time.perf_counter() - t0:.1f} s), min quality {summary['min_quality_sicn']:.3f}")
+    _write_xdmf(dm, out / "mesh.xdmf")
+    if comm.rank == 0:
+        shutil.copyfile(dm.path, out / "mesh.msh")
+        (out / "mesh.json").write_text(json.dumps(summary, indent=1))
+        from pncdolfinx.viz import plot_mesh
+
+        plot_mesh(dm.path, layout, out / "mesh.png", title=f"{Path(args.config).name}: "
+                  f"{layout.name}, {summary['cells']} cells")
+    _say(comm, f"  wrote {out}/mesh.msh, mesh.xdmf, mesh.png, mesh.json")
+    return 0
+
+
+def _write_xdmf(dm, path: Path) -> None:
+    import dolfinx.io
+
+    mesh = dm.mesh
+    mesh.topology.create_connectivity(mesh.topology.dim - 1, mesh.topology.dim)
+    with dolfinx.io.XDMFFile(mesh.comm, str(path), "w") as f:
+        f.write_mesh(mesh)
+        f.write_meshtags(dm.cell_tags, mesh.geometry)
+        f.write_meshtags(dm.facet_tags, mesh.geometry)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="pnc", description="Phononic-crystal filter design "
+                                "with FEniCSx (see README.md).")
+    sub = p.add_subparsers(dest="command", required=True)
+    m = sub.add_parser("mesh", help="mesh a device and picture it")
+    m.add_argument("config", help="TOML config file")
+    m.add_argument("-o", "--output", help="output folder (default results/<config name>)")
+    m.add_argument("--cache", help="mesh cache folder (default $PNC_MESH_CACHE or ./meshes)")
+    m.add_argument("--verbose", action="store_true", help="show gmsh's own output")
+    m.set_defaults(func=cmd_mesh)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``pnc`` console script."""
+    args = _parser().parse_args(argv)
+    from pncdolfinx.meshing import MeshingError
+
+    try:
+        return args.func(args)
+    except (ParameterError, MeshingError) as e:  # bad input: one clear line, no traceback
+        print(f"pnc {args.command}: error: {e}", file=sys.stderr, flush=True)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

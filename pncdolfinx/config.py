@@ -1,0 +1,173 @@
+"""TOML configuration files -> parameter objects.
+
+A config file has an optional top-level ``device`` key and one table per parameter object::
+
+    device = "drop_filter"          # or "unit_cell", "waveguide_supercell"
+
+    [material]                      # SI units
+    rho = 2330.0
+    lam = 85.502e9
+    mu = 72.835e9
+
+    [lattice]
+    a = 0.01                        # m
+    r_over_a = 0.45
+
+    [waveguide]                     # lengths in units of a
+    w = 0.7
+    n_rows = 7
+    n_cols = 21
+
+    [cavity]
+    N = 30
+    H = 2
+    design = "solid"                # "solid", "vacuum", "checkerboard", a .npy/.txt file
+                                    # (relative to this file) or a list of "0101..." rows,
+                                    # the first row at the top of the picture
+
+    [pml]                           # thicknesses in lattice cells
+    left = 10
+    right = 10
+
+    [resolution]
+    h_bulk = 0.1
+
+Unknown tables and keys are refused with a message listing the valid ones; values are
+validated by the dataclasses (:mod:`pncdolfinx.params`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from pncdolfinx.geometry.design import checkerboard
+from pncdolfinx.params import (
+    PML,
+    Cavity,
+    DeviceConfig,
+    Lattice,
+    Material,
+    ParameterError,
+    Ports,
+    Resolution,
+    Waveguide,
+)
+
+__all__ = ["SECTIONS", "ConfigError", "config_from_dict", "load_config", "parse_design"]
+
+#: Table name -> parameter class.
+SECTIONS = {
+    "material": Material,
+    "lattice": Lattice,
+    "waveguide": Waveguide,
+    "cavity": Cavity,
+    "ports": Ports,
+    "pml": PML,
+    "resolution": Resolution,
+}
+_TOP_KEYS = ("device",)
+
+
+class ConfigError(ParameterError):
+    """A configuration file is malformed; the message names the file, table and key."""
+
+
+def parse_design(value, N: int, base_dir: Path | None = None) -> np.ndarray:
+    """Turn the ``design`` entry of a ``[cavity]`` table into an N x N 0/1 array.
+
+    Args:
+        value: ``"solid"``, ``"vacuum"``, ``"checkerboard"``, a file name (``.npy``, or a
+            text file of 0/1 rows, top row first), or a list of rows (strings of 0/1 or
+            lists of ints), top row first.
+        N: pixels per side.
+        base_dir: folder that relative file names are taken from.
+
+    Returns:
+        The design, row 0 at the bottom.
+    """
+    if isinstance(value, str):
+        key = value.strip().lower()
+        if key == "solid":
+            return np.ones((N, N), dtype=np.int8)
+        if key == "vacuum":
+            return np.zeros((N, N), dtype=np.int8)
+        if key == "checkerboard":
+            return checkerboard(N)
+        path = Path(value)
+        if base_dir is not None and not path.is_absolute():
+            path = base_dir / path
+        if not path.exists():
+            raise ConfigError(f"[cavity] design = {value!r}: neither 'solid', 'vacuum', "
+                              f"'checkerboard' nor an existing file ({path})")
+        if path.suffix == ".npy":
+            return np.load(path).astype(np.int8)  # stored with row 0 at the bottom
+        rows = [ln.split() if " " in ln.strip() else list(ln.strip())
+                for ln in path.read_text().splitlines() if ln.strip()]
+        value = rows
+    if isinstance(value, list):
+        try:
+            rows = [[int(ch) for ch in (r if not isinstance(r, str) else r.strip())]
+                    for r in value]
+            d = np.array(rows, dtype=np.int8)
+        except (TypeError, ValueError) as e:
+            raise ConfigError(f"[cavity] design rows must be strings or lists of 0/1: {e}") from e
+        return d[::-1].copy()  # written top row first, stored bottom row first
+    raise ConfigError(f"[cavity] design has unsupported type {type(value).__name__}")
+
+
+def _build(section: str, cls, table, source: str, base_dir: Path | None):
+    if not isinstance(table, dict):
+        raise ConfigError(f"{source}: [{section}] must be a table, got {table!r}")
+    valid = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(table) - set(valid))
+    if unknown:
+        raise ConfigError(f"{source}: unknown key(s) {', '.join(map(repr, unknown))} in "
+                          f"[{section}]; valid keys: {', '.join(valid)}")
+    kwargs = dict(table)
+    if cls is Cavity and "design" in kwargs:
+        kwargs["design"] = parse_design(kwargs["design"], int(kwargs.get("N", Cavity.N)),
+                                        base_dir)
+    try:
+        return cls(**kwargs)
+    except ParameterError as e:
+        raise ConfigError(f"{source}: [{section}] {e}") from e
+    except TypeError as e:
+        raise ConfigError(f"{source}: [{section}] {e}") from e
+
+
+def config_from_dict(data: dict, *, source: str = "<dict>",
+                     base_dir: Path | None = None) -> DeviceConfig:
+    """Build a :class:`DeviceConfig` from a parsed TOML document.
+
+    Args:
+        data: the document.
+        source: name used in error messages (the file name).
+        base_dir: folder for relative file names in the document.
+    """
+    unknown = sorted(set(data) - set(SECTIONS) - set(_TOP_KEYS))
+    if unknown:
+        raise ConfigError(f"{source}: unknown table(s) or key(s) {', '.join(map(repr, unknown))};"
+                          f" valid tables: {', '.join(SECTIONS)}; valid top-level keys: "
+                          f"{', '.join(_TOP_KEYS)}")
+    parts = {name: _build(name, cls, data[name], source, base_dir)
+             for name, cls in SECTIONS.items() if name in data}
+    try:
+        return DeviceConfig(device=data.get("device", "drop_filter"), **parts)
+    except ParameterError as e:
+        raise ConfigError(f"{source}: {e}") from e
+
+
+def load_config(path: str | Path) -> DeviceConfig:
+    """Read a TOML config file into a :class:`DeviceConfig` (see the module docstring)."""
+    path = Path(path)
+    if not path.exists():
+        raise ConfigError(f"config file {path} does not exist")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: not valid TOML: {e}") from e
+    return config_from_dict(data, source=str(path), base_dir=path.parent)

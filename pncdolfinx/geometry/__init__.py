@@ -1,0 +1,1 @@
+"""Pure-Python device layouts (no gmsh)."""

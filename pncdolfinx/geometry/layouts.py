@@ -1,0 +1,464 @@
+"""Device layouts: pure-Python descriptions of what the mesher builds.
+
+All lengths are in units of the lattice constant a. A :class:`Layout` is made of
+
+- ``box``: the outer rectangle (crystal plus absorbing layers) and ``interior``, the crystal
+  region without the PML;
+- ``blocks``: rectangles filled with an aligned square lattice of holes (the lattice of a
+  block starts at its lower-left corner; cells can be removed to host a cavity);
+- ``strips``: solid rectangles without holes (waveguide cores), for pictures and checks;
+- ``cavities``: N x N pixel cells replacing a lattice cell;
+- ``monitors``: named areas (Sigma_out) and ``lines``: named segments (source, Gamma_in,
+  Gamma_out);
+- ``periodic``: the axes along which a cell is periodic (unit cells, supercells).
+
+Devices are functions that compose these pieces; the mesher knows only the pieces, so a new
+device is a new layout function, never a new mesher.
+
+Coordinates of the drop filter (Fig. 1 of the paper): the strip is centred on y = 0,
+``|y| <= w/2``; the crystal spans ``0 <= x <= n_cols``; the PMLs lie outside it, with the
+lattice (and the strip) continued into them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from pncdolfinx.geometry.design import check_connected
+from pncdolfinx.params import Cavity, DeviceConfig, Lattice, ParameterError, Ports, Waveguide
+
+__all__ = [
+    "Block",
+    "CavityCell",
+    "GeometryError",
+    "Layout",
+    "Rect",
+    "Segment",
+    "drop_filter",
+    "unit_cell",
+    "waveguide_supercell",
+]
+
+_TOL = 1e-9
+
+
+class GeometryError(ParameterError):
+    """A layout is geometrically impossible (overlaps, parts outside the model, ...)."""
+
+
+@dataclass(frozen=True)
+class Rect:
+    """Axis-aligned rectangle [x0, x1] x [y0, y1]."""
+
+    x0: float
+    y0: float
+    x1: float
+    y1: float
+
+    def __post_init__(self):
+        if not (self.x1 > self.x0 and self.y1 > self.y0):
+            raise GeometryError(f"empty rectangle {self}")
+
+    @property
+    def area(self) -> float:
+        """Area of the rectangle."""
+        return (self.x1 - self.x0) * (self.y1 - self.y0)
+
+    @property
+    def center(self) -> tuple[float, float]:
+        """Centre point."""
+        return 0.5 * (self.x0 + self.x1), 0.5 * (self.y0 + self.y1)
+
+    def contains(self, x: float, y: float, tol: float = _TOL) -> bool:
+        """True when (x, y) lies in the closed rectangle (with tolerance)."""
+        return self.x0 - tol <= x <= self.x1 + tol and self.y0 - tol <= y <= self.y1 + tol
+
+    def contains_rect(self, other: Rect, tol: float = _TOL) -> bool:
+        """True when ``other`` lies inside this rectangle."""
+        return self.contains(other.x0, other.y0, tol) and self.contains(other.x1, other.y1, tol)
+
+    def overlaps(self, other: Rect, tol: float = _TOL) -> bool:
+        """True when the interiors of the two rectangles intersect."""
+        return (min(self.x1, other.x1) - max(self.x0, other.x0) > tol
+                and min(self.y1, other.y1) - max(self.y0, other.y0) > tol)
+
+    def as_tuple(self) -> tuple[float, float, float, float]:
+        """(x0, y0, x1, y1)."""
+        return (self.x0, self.y0, self.x1, self.y1)
+
+
+@dataclass(frozen=True)
+class Segment:
+    """Straight line segment from (x0, y0) to (x1, y1)."""
+
+    x0: float
+    y0: float
+    x1: float
+    y1: float
+
+    @property
+    def length(self) -> float:
+        """Length of the segment."""
+        return math.hypot(self.x1 - self.x0, self.y1 - self.y0)
+
+    def as_tuple(self) -> tuple[float, float, float, float]:
+        """(x0, y0, x1, y1)."""
+        return (self.x0, self.y0, self.x1, self.y1)
+
+
+@dataclass(frozen=True)
+class Block:
+    """A rectangle filled with a square lattice of holes of radius ``radius``.
+
+    Cell (i, j) spans [x0 + i, x0 + i + 1] x [y0 + j, y0 + j + 1] and holds a hole at its
+    centre unless (i, j) is in ``removed``.
+    """
+
+    x0: float
+    y0: float
+    nx: int
+    ny: int
+    radius: float
+    removed: frozenset[tuple[int, int]] = frozenset()
+
+    @property
+    def rect(self) -> Rect:
+        """The block's rectangle."""
+        return Rect(self.x0, self.y0, self.x0 + self.nx, self.y0 + self.ny)
+
+    def cell(self, i: int, j: int) -> Rect:
+        """Rectangle of cell (i, j)."""
+        if not (0 <= i < self.nx and 0 <= j < self.ny):
+            raise GeometryError(f"cell ({i}, {j}) is outside a block of {self.nx} x {self.ny}")
+        return Rect(self.x0 + i, self.y0 + j, self.x0 + i + 1, self.y0 + j + 1)
+
+    def hole_centres(self) -> np.ndarray:
+        """(n, 2) array of the hole centres."""
+        i, j = np.meshgrid(np.arange(self.nx), np.arange(self.ny), indexing="ij")
+        keep = np.ones(i.shape, dtype=bool)
+        for ii, jj in self.removed:
+            keep[ii, jj] = False
+        return np.column_stack([self.x0 + i[keep] + 0.5, self.y0 + j[keep] + 0.5])
+
+    def without(self, i: int, j: int) -> Block:
+        """The same block with the hole of cell (i, j) removed."""
+        self.cell(i, j)
+        return replace(self, removed=self.removed | {(i, j)})
+
+
+@dataclass(frozen=True)
+class CavityCell:
+    """An N x N pixel cell with lower-left corner (x0, y0) and side ``size``."""
+
+    name: str
+    x0: float
+    y0: float
+    design: np.ndarray = field(compare=False, repr=False)
+    size: float = 1.0
+
+    @property
+    def N(self) -> int:
+        """Pixels per side."""
+        return int(self.design.shape[0])
+
+    @property
+    def rect(self) -> Rect:
+        """The cavity cell's rectangle."""
+        return Rect(self.x0, self.y0, self.x0 + self.size, self.y0 + self.size)
+
+    @property
+    def vacuum_area(self) -> float:
+        """Area of the vacuum pixels."""
+        return float((self.design == 0).sum()) * (self.size / self.N) ** 2
+
+    def vacuum_rects(self) -> list[Rect]:
+        """The vacuum pixels merged into few rectangles (row runs stacked vertically)."""
+        h = self.size / self.N
+        runs: dict[tuple[int, int], int] = {}  # (start, stop) -> first row of an open stack
+        rects = []
+        for row in range(self.N + 1):
+            current = set()
+            if row < self.N:
+                line = np.concatenate([[0], (self.design[row] == 0).astype(int), [0]])
+                edges = np.flatnonzero(np.diff(line))
+                current = {(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)}
+            for run in list(runs):
+                if run not in current:
+                    first = runs.pop(run)
+                    rects.append(Rect(self.x0 + run[0] * h, self.y0 + first * h,
+                                      self.x0 + run[1] * h, self.y0 + row * h))
+            for run in current:
+                runs.setdefault(run, row)
+        return rects
+
+    def key(self) -> dict:
+        """Canonical description (for content hashes)."""
+        return {"name": self.name, "x0": self.x0, "y0": self.y0, "size": self.size,
+                "design": "".join(map(str, self.design.ravel().tolist())), "N": self.N}
+
+
+@dataclass(frozen=True)
+class Layout:
+    """A device as the mesher sees it (see the module docstring)."""
+
+    name: str
+    box: Rect
+    interior: Rect
+    blocks: tuple[Block, ...]
+    strips: tuple[Rect, ...] = ()
+    cavities: tuple[CavityCell, ...] = ()
+    monitors: tuple[tuple[str, Rect], ...] = ()
+    lines: tuple[tuple[str, Segment], ...] = ()
+    periodic: tuple[str, ...] = ()
+
+    def __post_init__(self):
+        self.validate()
+
+    # ------------------------------------------------------------------ holes
+    def holes(self) -> tuple[np.ndarray, np.ndarray]:
+        """Hole centres (n, 2) and radii (n,) over all blocks."""
+        centres = [b.hole_centres() for b in self.blocks]
+        radii = [np.full(len(c), b.radius) for b, c in zip(self.blocks, centres, strict=True)]
+        if not centres:
+            return np.zeros((0, 2)), np.zeros(0)
+        return np.concatenate(centres), np.concatenate(radii)
+
+    # ------------------------------------------------------------------ regions
+    @property
+    def pml_thickness(self) -> tuple[float, float, float, float]:
+        """(left, right, bottom, top) PML thicknesses."""
+        b, i = self.box, self.interior
+        return (i.x0 - b.x0, b.x1 - i.x1, i.y0 - b.y0, b.y1 - i.y1)
+
+    def pml_rects(self) -> list[tuple[str, Rect]]:
+        """The PML pieces: sides and corners (pieces of zero thickness omitted)."""
+        b, i = self.box, self.interior
+        xs = [(b.x0, i.x0, "left"), (i.x0, i.x1, None), (i.x1, b.x1, "right")]
+        ys = [(b.y0, i.y0, "bottom"), (i.y0, i.y1, None), (i.y1, b.y1, "top")]
+        out = []
+        for x0, x1, sx in xs:
+            for y0, y1, sy in ys:
+                if (sx is None and sy is None) or x1 - x0 < _TOL or y1 - y0 < _TOL:
+                    continue
+                name = "pml_corners" if sx and sy else f"pml_{sx or sy}"
+                out.append((name, Rect(x0, y0, x1, y1)))
+        return out
+
+    def regions(self) -> list[tuple[str, Rect]]:
+        """Cell regions in classification order: cavities, monitors, PML, then 'solid'.
+
+        A point belongs to the first region that contains it.
+        """
+        return ([(c.name, c.rect) for c in self.cavities] + list(self.monitors)
+                + self.pml_rects() + [("solid", self.interior)])
+
+    def cell_group_names(self) -> list[str]:
+        """Names of the cell groups, in tag order (tag = position + 1)."""
+        names: list[str] = []
+        for name, _ in self.regions():
+            if name not in names:
+                names.append(name)
+        return names
+
+    def facet_group_names(self) -> list[str]:
+        """Names of the facet groups, in tag order (tag = 100 + position + 1)."""
+        names = [name for name, _ in self.lines] + ["holes"]
+        if self.cavities:
+            names += ["pixels", "cavity_boundary"]
+        names += ["outer"]
+        return names
+
+    def region_of(self, x: float, y: float) -> str:
+        """Name of the cell region holding point (x, y)."""
+        for name, rect in self.regions():
+            if rect.contains(x, y):
+                return name
+        raise GeometryError(f"point ({x}, {y}) lies outside the model box")
+
+    def analytic_areas(self) -> dict[str, float]:
+        """Solid area of every cell group: rectangles minus discs minus vacuum pixels."""
+        regions = self.regions()
+        areas: dict[str, float] = {}
+        claimed: list[Rect] = []
+        for name, rect in regions:
+            own = rect.area - sum(r.area for r in claimed if rect.contains_rect(r))
+            areas[name] = areas.get(name, 0.0) + own
+            claimed.append(rect)
+        for c in self.cavities:
+            areas[c.name] -= c.vacuum_area
+        centres, radii = self.holes()
+        for (x, y), r in zip(centres, radii, strict=True):
+            areas[self.region_of(x, y)] -= math.pi * r * r
+        return areas
+
+    def line_lengths(self) -> dict[str, float]:
+        """Length of every named line."""
+        return {name: seg.length for name, seg in self.lines}
+
+    # ------------------------------------------------------------------ checks
+    def validate(self) -> None:
+        """Check that the pieces fit together; raise :class:`GeometryError` if not."""
+        if not self.box.contains_rect(self.interior):
+            raise GeometryError(f"{self.name}: crystal region {self.interior} exceeds the box")
+        inner = [(c.name, c.rect) for c in self.cavities] + list(self.monitors)
+        for k, (name, rect) in enumerate(inner):
+            if not self.interior.contains_rect(rect):
+                raise GeometryError(f"{self.name}: {name} {rect} is outside the crystal region "
+                                    f"{self.interior} (it must not reach into the PML)")
+            for other, orect in inner[k + 1:]:
+                if rect.overlaps(orect):
+                    raise GeometryError(f"{self.name}: {name} overlaps {other}")
+        centres, radii = self.holes()
+        if len(radii) and radii.max() >= 0.5:
+            raise GeometryError(f"{self.name}: hole radius {radii.max()} >= a/2: holes overlap")
+        boxes = [rect for _, rect in self.regions()] + list(self.strips)
+        for (x, y), r in zip(centres, radii, strict=True):
+            disc = Rect(x - r, y - r, x + r, y + r)
+            if not self.box.contains_rect(disc):
+                raise GeometryError(f"{self.name}: hole at ({x:g}, {y:g}) leaves the model box")
+            for rect in boxes:
+                # a disc must lie inside or outside each region, never across its boundary
+                if rect.overlaps(disc) and not rect.contains_rect(disc):
+                    raise GeometryError(
+                        f"{self.name}: hole at ({x:g}, {y:g}) crosses the boundary of {rect}")
+        for c in self.cavities:
+            for (x, y), r in zip(centres, radii, strict=True):
+                if c.rect.overlaps(Rect(x - r, y - r, x + r, y + r)):
+                    raise GeometryError(f"{self.name}: {c.name} overlaps the hole at ({x}, {y})")
+        for name, seg in self.lines:
+            if seg.length < _TOL:
+                raise GeometryError(f"{self.name}: line {name} has zero length")
+            if not (self.interior.contains(seg.x0, seg.y0) and
+                    self.interior.contains(seg.x1, seg.y1)):
+                raise GeometryError(f"{self.name}: line {name} leaves the crystal region")
+            pts = np.linspace([seg.x0, seg.y0], [seg.x1, seg.y1], 65)
+            if len(radii):
+                d = np.linalg.norm(pts[:, None, :] - centres[None, :, :], axis=2) - radii
+                if (d < _TOL).any():
+                    raise GeometryError(f"{self.name}: line {name} crosses a hole")
+            for c in self.cavities:
+                if any(c.rect.contains(x, y, -_TOL) for x, y in pts):
+                    raise GeometryError(f"{self.name}: line {name} crosses {c.name}")
+        for axis in self.periodic:
+            if axis not in ("x", "y"):
+                raise GeometryError(f"{self.name}: periodic axis {axis!r} must be 'x' or 'y'")
+
+    def key(self) -> dict:
+        """Canonical, JSON-serialisable description (for content hashes)."""
+        return {
+            "name": self.name,
+            "box": self.box.as_tuple(),
+            "interior": self.interior.as_tuple(),
+            "blocks": [(b.x0, b.y0, b.nx, b.ny, b.radius, sorted(b.removed)) for b in self.blocks],
+            "strips": [s.as_tuple() for s in self.strips],
+            "cavities": [c.key() for c in self.cavities],
+            "monitors": [(n, r.as_tuple()) for n, r in self.monitors],
+            "lines": [(n, s.as_tuple()) for n, s in self.lines],
+            "periodic": list(self.periodic),
+        }
+
+
+# ====================================================================== building blocks
+def _w1_section(x0: float, nx: int, w: float, n_below: int, n_above: int, radius: float):
+    """Two half-crystals of ``n_below`` and ``n_above`` rows around a strip |y| <= w/2."""
+    below = Block(x0, -0.5 * w - n_below, nx, n_below, radius)
+    above = Block(x0, 0.5 * w, nx, n_above, radius)
+    strips = (Rect(x0, -0.5 * w, x0 + nx, 0.5 * w),) if w > 0 else ()
+    return below, above, strips
+
+
+def unit_cell(lattice: Lattice) -> Layout:
+    """The square unit cell [-1/2, 1/2]^2 with one centred hole, periodic in x and y."""
+    box = Rect(-0.5, -0.5, 0.5, 0.5)
+    block = Block(-0.5, -0.5, 1, 1, lattice.r_over_a)
+    return Layout("unit_cell", box, box, (block,), periodic=("x", "y"))
+
+
+def waveguide_supercell(lattice: Lattice, waveguide: Waveguide) -> Layout:
+    """One column of the W1 waveguide: ``n_rows`` cells on each side of the strip.
+
+    The supercell spans x in [-1/2, 1/2] and is periodic in x; its top and bottom are
+    traction-free.
+    """
+    n = int(waveguide.n_rows)
+    below, above, strips = _w1_section(-0.5, 1, waveguide.w, n, n, lattice.r_over_a)
+    box = Rect(-0.5, below.y0, 0.5, above.y0 + n)
+    return Layout("waveguide_supercell", box, box, (below, above), strips, periodic=("x",))
+
+
+def drop_filter(
+    config: DeviceConfig | None = None,
+    *,
+    lattice: Lattice | None = None,
+    waveguide: Waveguide | None = None,
+    cavity: Cavity | None = None,
+    ports: Ports | None = None,
+    pml=None,
+    repair: bool = False,
+) -> Layout:
+    """The waveguide-cavity drop filter of the paper's Fig. 1.
+
+    A W1 waveguide along x (strip |y| <= w/2) through an ``n_cols`` x ``2 n_rows`` lattice,
+    one pixel cavity in the upper half-crystal with ``H`` intact rows between it and the
+    strip, a line source and Gamma_in near the left end, Gamma_out and Sigma_out near the
+    right end, PMLs on the four sides with the lattice continued into them.
+
+    Args:
+        config: a :class:`DeviceConfig`; the keyword arguments override its parts.
+        lattice: hole lattice.
+        waveguide: strip width, rows on each side, columns.
+        cavity: pixel design, its distance H from the strip and its column.
+        ports: source, Gamma lines and Sigma_out.
+        pml: absorbing layer thicknesses (in cells).
+        repair: remove solid islands of the cavity design instead of raising.
+
+    Returns:
+        The layout.
+    """
+    cfg = config or DeviceConfig()
+    lattice = lattice or cfg.lattice
+    wg = waveguide or cfg.waveguide
+    cav = cavity or cfg.cavity
+    ports = ports or cfg.ports
+    pml = pml or cfg.pml
+    n_cols, n_rows, w = int(wg.n_cols), int(wg.n_rows), float(wg.w)
+    if w <= 0:
+        raise GeometryError(f"drop filter: Waveguide.w = {w} must be > 0 (the strip carries "
+                            "the guided wave, the ports and Sigma_out)")
+    if not 0 <= cav.H <= n_rows - 1:
+        raise GeometryError(f"drop filter: Cavity.H = {cav.H} rows is too large for "
+                            f"Waveguide.n_rows = {n_rows}: need 0 <= H <= n_rows - 1")
+    column = n_cols // 2 if cav.column is None else int(cav.column)
+    if not 0 <= column < n_cols:
+        raise GeometryError(f"drop filter: Cavity.column = {column} must lie in [0, {n_cols - 1}]")
+    x_out = n_cols - ports.gamma_out_x
+    if not ports.gamma_in_x < x_out:
+        raise GeometryError(
+            f"drop filter: Gamma_in (x = {ports.gamma_in_x}) must lie left of Gamma_out "
+            f"(x = n_cols - gamma_out_x = {x_out}) in a crystal of {n_cols} columns")
+    if ports.sigma_length > n_cols - ports.gamma_in_x:
+        raise GeometryError(f"drop filter: Ports.sigma_length = {ports.sigma_length} does not "
+                            f"fit right of Gamma_in in {n_cols} columns")
+    left, right, bottom, top = (int(pml.left), int(pml.right), int(pml.bottom), int(pml.top))
+    below, above, strips = _w1_section(-left, left + n_cols + right, w,
+                                       n_rows + bottom, n_rows + top, lattice.r_over_a)
+    # The cavity replaces cell (column, H) of the upper half-crystal (row 0 touches the strip).
+    design = check_connected(cav.pixels, repair=repair)
+    i, j = column + left, int(cav.H)
+    cell = above.cell(i, j)
+    above = above.without(i, j)
+    interior = Rect(0.0, -0.5 * w - n_rows, float(n_cols), 0.5 * w + n_rows)
+    box = Rect(-left, below.y0, n_cols + right, above.y0 + above.ny)
+    sigma = Rect(n_cols - ports.sigma_length, -0.5 * w, float(n_cols), 0.5 * w)
+    lines = tuple((name, Segment(x, -0.5 * w, x, 0.5 * w)) for name, x in
+                  (("source", ports.source_x), ("gamma_in", ports.gamma_in_x),
+                   ("gamma_out", x_out)))
+    return Layout(
+        "drop_filter", box, interior, (below, above), strips,
+        cavities=(CavityCell("cavity", cell.x0, cell.y0, design),),
+        monitors=(("sigma_out", sigma),),
+        lines=lines,
+    )

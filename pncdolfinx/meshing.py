@@ -1,0 +1,481 @@
+"""Conforming, tagged meshes of device layouts: gmsh OCC on rank 0, then DOLFINx.
+
+A :class:`~pncdolfinx.geometry.layouts.Layout` is turned into a gmsh OpenCASCADE model:
+the box is tiled into the crystal region, the PML pieces, the cavity cells and the
+monitors; the holes and the vacuum pixels are cut out; the port lines are embedded. Every
+face and curve is then classified into a physical group with a stable name (see
+:meth:`Layout.cell_group_names` and :meth:`Layout.facet_group_names`). Element sizes follow
+the geometry: fine across the narrow ligaments between holes, one pixel in the cavity,
+``h_bulk`` elsewhere.
+
+Meshes are cached as ``.msh`` files named by a content hash of the layout and the mesh
+resolution, so a device is meshed once. Only rank 0 runs gmsh; the mesh is then
+distributed over the communicator.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import math
+import os
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pncdolfinx import _stack  # noqa: F401  (must precede dolfinx)
+from pncdolfinx.geometry.layouts import Layout
+from pncdolfinx.params import Resolution
+
+__all__ = [
+    "DeviceMesh",
+    "MeshingError",
+    "build_model",
+    "cache_dir",
+    "create_mesh",
+    "mesh_file",
+    "mesh_key",
+]
+
+#: Bump when the mesher's output for the same input changes (invalidates the cache).
+MESH_FORMAT = 1
+FACET_TAG_OFFSET = 100
+#: Minimum elements around a hole: keeps the curved (P2) boundary area error below 1e-6.
+CIRCLE_ELEMENTS = 64
+_TOL = 1e-6  # OCC pads bounding boxes by about 1e-7
+
+
+class MeshingError(RuntimeError):
+    """gmsh could not build or mesh a layout; the message says which and why."""
+
+
+# ====================================================================== cache
+def cache_dir(path: str | os.PathLike | None = None) -> Path:
+    """The mesh cache folder: ``path``, else ``$PNC_MESH_CACHE``, else ``./meshes``."""
+    return Path(path or os.environ.get("PNC_MESH_CACHE", "meshes"))
+
+
+def mesh_key(layout: Layout, resolution: Resolution) -> str:
+    """Content hash of everything that determines the mesh."""
+    import gmsh
+
+    res = asdict(resolution)
+    res.pop("degree")  # the FE degree does not change the mesh
+    blob = json.dumps({"layout": layout.key(), "resolution": res, "format": MESH_FORMAT,
+                       "gmsh": gmsh.__version__}, sort_keys=True, default=float)
+    return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+
+# ====================================================================== gmsh model
+def _rect(occ, r) -> int:
+    return occ.addRectangle(r.x0, r.y0, 0.0, r.x1 - r.x0, r.y1 - r.y0)
+
+
+def _bbox(dim: int, tag: int):
+    import gmsh
+
+    x0, y0, _, x1, y1, _ = gmsh.model.getBoundingBox(dim, tag)
+    return x0, y0, x1, y1
+
+
+def _inside(bb, rect, tol=_TOL) -> bool:
+    x0, y0, x1, y1 = bb
+    return (rect.x0 - tol <= x0 and x1 <= rect.x1 + tol
+            and rect.y0 - tol <= y0 and y1 <= rect.y1 + tol)
+
+
+def _size_points(layout: Layout) -> tuple[np.ndarray, np.ndarray]:
+    """Points where ligaments are narrowest: full ligaments and half-gaps.
+
+    Every hole contributes the midpoints of its cell's four edges. Where a neighbouring
+    hole exists the point is the centre of a full ligament (width 1 - 2r); where the
+    neighbour is a cavity cell or the model's outer boundary the gap is only 1/2 - r.
+    """
+    centres, radii = layout.holes()
+    full, half = [], []
+    box = layout.box
+    cav = [c.rect for c in layout.cavities]
+    for (x, y), r in zip(centres, radii, strict=True):
+        for dx, dy in ((0.5, 0.0), (-0.5, 0.0), (0.0, 0.5), (0.0, -0.5)):
+            px, py = x + dx, y + dy
+            on_box = (abs(px - box.x0) < _TOL or abs(px - box.x1) < _TOL
+                      or abs(py - box.y0) < _TOL or abs(py - box.y1) < _TOL)
+            periodic = ("x" in layout.periodic and (abs(px - box.x0) < _TOL
+                                                    or abs(px - box.x1) < _TOL)) or (
+                "y" in layout.periodic and (abs(py - box.y0) < _TOL or abs(py - box.y1) < _TOL))
+            at_cavity = any(c.contains(px, py) for c in cav)
+            (half if (on_box and not periodic) or at_cavity else full).append((px, py, r))
+    return np.unique(np.round(full, 9), axis=0), np.unique(np.round(half, 9), axis=0)
+
+
+def _size_fields(layout: Layout, res: Resolution, r: float) -> None:
+    import gmsh
+
+    field_ = gmsh.model.mesh.field
+    lig = 1.0 - 2.0 * r
+    neck = math.sqrt(r * lig)  # distance over which a ligament doubles its width
+    full, half = _size_points(layout)
+    fields = []
+    for pts, width in ((full, lig), (half, 0.5 - r)):
+        if not len(pts):
+            continue
+        h = min(res.h_bulk, width / res.ligament_elements)
+        dist = field_.add("Distance")
+        field_.setNumbers(dist, "PointsList", _add_points(pts))
+        thr = field_.add("Threshold")
+        field_.setNumber(thr, "InField", dist)
+        field_.setNumber(thr, "SizeMin", h)
+        field_.setNumber(thr, "SizeMax", res.h_bulk)
+        field_.setNumber(thr, "DistMin", 0.5 * neck)
+        field_.setNumber(thr, "DistMax", 0.5 * neck + 4.0 * (res.h_bulk - h) + 1e-3)
+        fields.append(thr)
+    for c in layout.cavities:
+        box = field_.add("Box")
+        rect = c.rect
+        field_.setNumber(box, "VIn", res.cavity_size(c.N))
+        field_.setNumber(box, "VOut", res.h_bulk)
+        for name, value in (("XMin", rect.x0), ("XMax", rect.x1), ("YMin", rect.y0),
+                            ("YMax", rect.y1), ("ZMin", -1.0), ("ZMax", 1.0)):
+            field_.setNumber(box, name, value)
+        field_.setNumber(box, "Thickness", 0.3)
+        fields.append(box)
+    const = field_.add("MathEval")
+    field_.setString(const, "F", repr(float(res.h_bulk)))
+    fields.append(const)
+    fmin = field_.add("Min")
+    field_.setNumbers(fmin, "FieldsList", fields)
+    field_.setAsBackgroundMesh(fmin)
+
+
+def _add_points(pts: np.ndarray) -> list[int]:
+    """Free model points for a Distance field (not attached to any curve or surface)."""
+    import gmsh
+
+    tags = [gmsh.model.occ.addPoint(x, y, 0.0) for x, y, *_ in pts]
+    gmsh.model.occ.synchronize()
+    return tags
+
+
+def _classify_faces(layout: Layout, faces: list[int]) -> dict[str, list[int]]:
+    regions = layout.regions()
+    groups: dict[str, list[int]] = {name: [] for name in layout.cell_group_names()}
+    for f in faces:
+        bb = _bbox(2, f)
+        for name, rect in regions:
+            if _inside(bb, rect):
+                groups[name].append(f)
+                break
+        else:
+            raise MeshingError(f"internal: face {f} with bounding box {bb} fits no region")
+    return groups
+
+
+def _classify_curves(layout: Layout, face_group: dict[int, str]) -> dict[str, list[int]]:
+    import gmsh
+
+    groups: dict[str, list[int]] = {name: [] for name in layout.facet_group_names()}
+    cavity_names = {c.name for c in layout.cavities}
+    box = layout.box
+    for _, c in gmsh.model.getEntities(1):
+        bb = _bbox(1, c)
+        up, _ = gmsh.model.getAdjacencies(1, c)
+        adjacent = [face_group[f] for f in up if f in face_group]
+        for name, seg in layout.lines:
+            sx0, sx1 = sorted((seg.x0, seg.x1))
+            sy0, sy1 = sorted((seg.y0, seg.y1))
+            if (sx0 - _TOL <= bb[0] and bb[2] <= sx1 + _TOL and sy0 - _TOL <= bb[1]
+                    and bb[3] <= sy1 + _TOL):
+                groups[name].append(c)
+        if len(adjacent) == 1:  # a boundary of the solid
+            on_box = (abs(bb[0] - bb[2]) < _TOL and min(abs(bb[0] - box.x0), abs(bb[0] - box.x1))
+                      < _TOL) or (abs(bb[1] - bb[3]) < _TOL
+                                  and min(abs(bb[1] - box.y0), abs(bb[1] - box.y1)) < _TOL)
+            if on_box:
+                groups["outer"].append(c)
+            elif adjacent[0] in cavity_names or (gmsh.model.getType(1, c) != "Circle" and any(
+                    _inside(bb, cav.rect) for cav in layout.cavities)):
+                groups["pixels"].append(c)
+            else:
+                groups["holes"].append(c)
+        elif len(adjacent) == 2 and (adjacent[0] in cavity_names) != (
+                adjacent[1] in cavity_names):
+            groups["cavity_boundary"].append(c)
+    return groups
+
+
+def _set_periodic(layout: Layout) -> None:
+    import gmsh
+
+    box = layout.box
+    for axis in layout.periodic:
+        if axis == "x":
+            lo = gmsh.model.getEntitiesInBoundingBox(box.x0 - _TOL, box.y0 - _TOL, -1,
+                                                     box.x0 + _TOL, box.y1 + _TOL, 1, dim=1)
+            shift = (box.x1 - box.x0, 0.0)
+        else:
+            lo = gmsh.model.getEntitiesInBoundingBox(box.x0 - _TOL, box.y0 - _TOL, -1,
+                                                     box.x1 + _TOL, box.y0 + _TOL, 1, dim=1)
+            shift = (0.0, box.y1 - box.y0)
+        affine = [1, 0, 0, shift[0], 0, 1, 0, shift[1], 0, 0, 1, 0, 0, 0, 0, 1]
+        for _, c in lo:
+            x0, y0, x1, y1 = _bbox(1, c)
+            hi = gmsh.model.getEntitiesInBoundingBox(
+                x0 + shift[0] - _TOL, y0 + shift[1] - _TOL, -1, x1 + shift[0] + _TOL,
+                y1 + shift[1] + _TOL, 1, dim=1)
+            if len(hi) != 1:
+                raise MeshingError(f"periodic {axis}: curve {c} has {len(hi)} partners")
+            gmsh.model.mesh.setPeriodic(1, [hi[0][1]], [c], affine)
+
+
+def build_model(layout: Layout, resolution: Resolution) -> dict[str, dict[str, int]]:
+    """Build and mesh the gmsh model of ``layout`` in the current gmsh session.
+
+    Returns:
+        ``{"cells": {name: tag}, "facets": {name: tag}}`` of the physical groups created.
+    """
+    import gmsh
+
+    occ = gmsh.model.occ
+    gmsh.model.add(layout.name)
+    tiles = [rect for _, rect in layout.pml_rects()] + [layout.interior]
+    tiles += [c.rect for c in layout.cavities] + [rect for _, rect in layout.monitors]
+    surfaces = [(2, _rect(occ, r)) for r in tiles]
+    if len(surfaces) > 1:
+        surfaces, _ = occ.fragment(surfaces[:1], surfaces[1:])
+    centres, radii = layout.holes()
+    tools = [(2, occ.addDisk(x, y, 0.0, r, r)) for (x, y), r in zip(centres, radii, strict=True)]
+    for c in layout.cavities:
+        tools += [(2, _rect(occ, r)) for r in c.vacuum_rects()]
+    if tools:
+        surfaces, _ = occ.cut(surfaces, tools)
+    if not surfaces:
+        raise MeshingError(f"{layout.name}: nothing solid is left after cutting the holes")
+    if layout.lines:
+        lines = []
+        for _, seg in layout.lines:
+            p0 = occ.addPoint(seg.x0, seg.y0, 0.0)
+            p1 = occ.addPoint(seg.x1, seg.y1, 0.0)
+            lines.append((1, occ.addLine(p0, p1)))
+        out, _ = occ.fragment(surfaces, lines)
+        surfaces = [dt for dt in out if dt[0] == 2]
+    occ.synchronize()
+    faces = [t for d, t in gmsh.model.getEntities(2)]
+    cell_groups = _classify_faces(layout, faces)
+    face_group = {f: name for name, fs in cell_groups.items() for f in fs}
+    facet_groups = _classify_curves(layout, face_group)
+    tags = {"cells": {}, "facets": {}}
+    for k, name in enumerate(layout.cell_group_names()):
+        tags["cells"][name] = k + 1
+        if cell_groups[name]:
+            gmsh.model.addPhysicalGroup(2, cell_groups[name], k + 1, name=name)
+    for k, name in enumerate(layout.facet_group_names()):
+        tags["facets"][name] = FACET_TAG_OFFSET + k + 1
+        if facet_groups[name]:
+            gmsh.model.addPhysicalGroup(1, facet_groups[name], FACET_TAG_OFFSET + k + 1,
+                                        name=name)
+    _set_periodic(layout)
+    r = float(radii.max()) if len(radii) else 0.25
+    _size_fields(layout, resolution, r)
+    gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
+    gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
+    gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", CIRCLE_ELEMENTS)
+    gmsh.option.setNumber("Mesh.MeshSizeMax", resolution.h_bulk)
+    gmsh.option.setNumber("Mesh.Algorithm", 6)
+    gmsh.model.mesh.generate(2)
+    if resolution.geometry_order > 1:
+        gmsh.model.mesh.setOrder(resolution.geometry_order)
+    return tags
+
+
+@contextlib.contextmanager
+def _gmsh_session(verbose: bool = False):
+    import gmsh
+
+    gmsh.initialize(interruptible=False)
+    try:
+        gmsh.option.setNumber("General.Terminal", 1 if verbose else 0)
+        gmsh.option.setNumber("General.NumThreads", 1)
+        yield gmsh
+    finally:
+        gmsh.finalize()
+
+
+def _quality() -> dict[str, float]:
+    import gmsh
+
+    _, tags, _ = gmsh.model.mesh.getElements(2)
+    tags = np.concatenate(tags) if tags else np.zeros(0, dtype=int)
+    out = {"elements": len(tags)}
+    if len(tags):
+        out["min_sicn"] = float(np.min(gmsh.model.mesh.getElementQualities(tags, "minSICN")))
+        out["min_sj"] = float(np.min(gmsh.model.mesh.getElementQualities(tags, "minSJ")))
+    return out
+
+
+def mesh_file(layout: Layout, resolution: Resolution, comm, *, cache: str | os.PathLike |
+              None = None, verbose: bool = False) -> tuple[Path, dict]:
+    """Path of the cached ``.msh`` of ``layout`` (built on rank 0 when missing).
+
+    Returns:
+        The path and a dict of meshing statistics (seconds, elements, quality, whether the
+        file came from the cache). Every rank gets the same values.
+
+    Raises:
+        MeshingError: on every rank, when gmsh fails on rank 0.
+    """
+    folder = cache_dir(cache)
+    path = folder / f"{layout.name}-{mesh_key(layout, resolution)}.msh"
+    info: dict | str | None = None
+    if comm.rank == 0:
+        try:
+            info = _build_file(layout, resolution, path, verbose)
+        except MeshingError as e:
+            info = str(e)
+        except Exception as e:  # gmsh raises bare Exceptions: name the device and the step
+            info = f"{layout.name}: gmsh failed to mesh the layout: {e}"
+    info = comm.bcast(info, root=0)
+    if isinstance(info, str):
+        raise MeshingError(info)
+    return path, info
+
+
+def _build_file(layout: Layout, resolution: Resolution, path: Path, verbose: bool) -> dict:
+    stats_path = path.with_suffix(".json")
+    if path.exists() and stats_path.exists():
+        info = json.loads(stats_path.read_text())
+        info["cached"] = True
+        return info
+    path.parent.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    with _gmsh_session(verbose) as gmsh:
+        tags = build_model(layout, resolution)
+        info = {"seconds": time.perf_counter() - t0, **_quality(),
+                "nodes": len(gmsh.model.mesh.getNodes()[0]), "groups": tags}
+        if info.get("min_sj", 1.0) <= 0.0:
+            raise MeshingError(f"{layout.name}: the mesh has inverted curved elements "
+                               f"(min scaled Jacobian {info['min_sj']:.3g}); refine the "
+                               "ligaments (Resolution.ligament_elements) or use geometry_order=1")
+        fd, tmp = tempfile.mkstemp(suffix=".msh", dir=path.parent)
+        os.close(fd)
+        gmsh.option.setNumber("Mesh.Binary", 1)
+        gmsh.write(tmp)
+    os.replace(tmp, path)  # atomic: a crash never leaves a half-written cache entry
+    stats_path.write_text(json.dumps(info, indent=1))
+    info["cached"] = False
+    return info
+
+
+# ====================================================================== DOLFINx mesh
+@dataclass
+class DeviceMesh:
+    """A distributed DOLFINx mesh with its tags and the names of its physical groups."""
+
+    mesh: object
+    cell_tags: object
+    facet_tags: object
+    cell_groups: dict[str, int]
+    facet_groups: dict[str, int]
+    layout: Layout
+    resolution: Resolution
+    path: Path
+    info: dict = field(default_factory=dict)
+
+    def cells(self, name: str) -> np.ndarray:
+        """Local cell indices of the group ``name``."""
+        return self.cell_tags.find(self._tag(self.cell_groups, name))
+
+    def facets(self, name: str) -> np.ndarray:
+        """Local facet indices of the group ``name``."""
+        return self.facet_tags.find(self._tag(self.facet_groups, name))
+
+    @staticmethod
+    def _tag(groups: dict[str, int], name: str) -> int:
+        if name not in groups:
+            raise KeyError(f"no physical group {name!r}; known: {', '.join(groups)}")
+        return groups[name]
+
+    def measure(self, kind: str = "dx"):
+        """``ufl.Measure`` ("dx" or "ds"/"dS") with this mesh's tags as subdomain data."""
+        import ufl
+
+        tags = self.cell_tags if kind == "dx" else self.facet_tags
+        return ufl.Measure(kind, domain=self.mesh, subdomain_data=tags)
+
+    def areas(self) -> dict[str, float]:
+        """Global area of every cell group (assembled; equal on all ranks)."""
+        return {name: self._integrate("dx", tag) for name, tag in self.cell_groups.items()}
+
+    def lengths(self) -> dict[str, float]:
+        """Global length of every facet group; interior facets counted once."""
+        out = {}
+        for name, tag in self.facet_groups.items():
+            out[name] = self._integrate("ds", tag) + self._integrate("dS", tag)
+        return out
+
+    def _integrate(self, kind: str, tag: int) -> float:
+        import dolfinx.fem
+        import ufl
+
+        one = dolfinx.fem.Constant(self.mesh, dolfinx.default_scalar_type(1.0))
+        if kind == "dS":
+            form = ufl.avg(one) * self.measure("dS")(tag)
+        else:
+            form = one * self.measure(kind)(tag)
+        local = dolfinx.fem.assemble_scalar(dolfinx.fem.form(form))
+        return float(np.real(self.mesh.comm.allreduce(local)))
+
+    def summary(self) -> dict:
+        """Cells, vertices, areas per group, lengths per line and element quality."""
+        tdim = self.mesh.topology.dim
+        imap = self.mesh.topology.index_map(tdim)
+        vmap = self.mesh.topology.index_map(0)
+        return {
+            "layout": self.layout.name,
+            "cells": int(imap.size_global),
+            "vertices": int(vmap.size_global),
+            "geometry_order": self.resolution.geometry_order,
+            "areas": self.areas(),
+            "analytic_areas": self.layout.analytic_areas(),
+            "lengths": {k: v for k, v in self.lengths().items()
+                        if k in dict(self.layout.lines)},
+            "min_quality_sicn": self.info.get("min_sicn"),
+            "min_scaled_jacobian": self.info.get("min_sj"),
+            "mesh_seconds": self.info.get("seconds"),
+            "cached": self.info.get("cached"),
+            "msh": str(self.path),
+        }
+
+
+def create_mesh(layout: Layout, resolution: Resolution | None = None, comm=None, *,
+                cache: str | os.PathLike | None = None, verbose: bool = False) -> DeviceMesh:
+    """Mesh ``layout`` (or take it from the cache) and distribute it over ``comm``.
+
+    Args:
+        layout: the device layout.
+        resolution: mesh resolution (default :class:`Resolution`).
+        comm: MPI communicator (default ``MPI.COMM_WORLD``).
+        cache: mesh cache folder (see :func:`cache_dir`).
+        verbose: let gmsh print its progress.
+
+    Returns:
+        The :class:`DeviceMesh`.
+    """
+    import dolfinx.io.gmsh
+    from mpi4py import MPI
+
+    comm = comm or MPI.COMM_WORLD
+    resolution = resolution or Resolution()
+    path, info = mesh_file(layout, resolution, comm, cache=cache, verbose=verbose)
+    if comm.rank == 0:
+        with _gmsh_session() as gmsh:
+            gmsh.merge(str(path))
+            data = dolfinx.io.gmsh.model_to_mesh(gmsh.model, comm, 0, gdim=2)
+    else:
+        data = dolfinx.io.gmsh.model_to_mesh(None, comm, 0, gdim=2)
+    groups = info["groups"]
+    return DeviceMesh(data.mesh, data.cell_tags, data.facet_tags, groups["cells"],
+                      groups["facets"], layout, resolution, path, info)

@@ -1,0 +1,391 @@
+"""Parameters of a phononic-crystal device: frozen, validated dataclasses.
+
+Units. Inputs are SI where they are physical (density, Lamé constants, lattice constant);
+every geometric length is given in units of the lattice constant ``a``. Internally the
+package is non-dimensional: lengths in ``a``, moduli in ``mu``, densities in ``rho``, so the
+shear speed is 1 and the non-dimensional angular frequency is ``omega_hat = omega a / c_t``.
+User-facing frequencies are the paper's normalized frequency ``W``; the conversion lives in
+:func:`omega_hat_from_W` / :func:`W_from_omega_hat` and nowhere else.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+__all__ = [
+    "PML",
+    "W_DEFINITION",
+    "Cavity",
+    "DeviceConfig",
+    "Lattice",
+    "Material",
+    "ParameterError",
+    "Ports",
+    "Resolution",
+    "W_from_omega_hat",
+    "Waveguide",
+    "omega_hat_from_W",
+]
+
+
+class ParameterError(ValueError):
+    """A parameter is out of its allowed range; the message names field, value and range."""
+
+
+def _check(cls: str, name: str, value, ok: bool, allowed: str) -> None:
+    if not ok:
+        raise ParameterError(f"{cls}.{name} = {value!r} is invalid: {allowed}")
+
+
+def _finite(x) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _positive(cls: str, name: str, value) -> None:
+    _check(cls, name, value, _finite(value) and value > 0, "must be a finite number > 0")
+
+
+def _whole_cells(cls: str, name: str, value, minimum: int = 0) -> None:
+    _check(
+        cls,
+        name,
+        value,
+        _finite(value) and value >= minimum and abs(value - round(value)) < 1e-9,
+        f"must be a whole number of lattice cells >= {minimum}",
+    )
+
+
+# --------------------------------------------------------------------------- frequency unit
+#: Definition of the normalized frequency W used for every user-facing frequency.
+#: ``"fa/ct"`` means W = omega a / (2 pi c_t) = f a / c_t; ``"omega_a/(pi ct)"`` is the
+#: formula printed in the paper, W = omega a / (pi c_t). Which one the paper's numbers follow
+#: is settled by the band-structure calibration (docs/calibration.md).
+W_DEFINITION = "fa/ct"
+_W_FACTOR = {"fa/ct": 2.0 * math.pi, "omega_a/(pi ct)": math.pi}
+
+
+def omega_hat_from_W(W, definition: str = W_DEFINITION):
+    """Convert the paper's normalized frequency W to omega_hat = omega a / c_t.
+
+    Args:
+        W: normalized frequency (scalar or array).
+        definition: one of the W definitions (default: the package's, :data:`W_DEFINITION`).
+
+    Returns:
+        omega_hat, a float or an array of the shape of W.
+    """
+    return np.multiply(W, _W_FACTOR[definition])
+
+
+def W_from_omega_hat(omega_hat, definition: str = W_DEFINITION):
+    """Convert omega_hat = omega a / c_t to the paper's normalized frequency W."""
+    return np.divide(omega_hat, _W_FACTOR[definition])
+
+
+# --------------------------------------------------------------------------- material
+@dataclass(frozen=True)
+class Material:
+    """Isotropic linear-elastic solid, SI units.
+
+    Args:
+        rho: mass density [kg/m^3].
+        lam: first Lamé constant [Pa].
+        mu: shear modulus [Pa].
+    """
+
+    rho: float = 2330.0
+    lam: float = 85.502e9
+    mu: float = 72.835e9
+
+    def __post_init__(self):
+        _positive("Material", "rho", self.rho)
+        _positive("Material", "mu", self.mu)
+        # Plane strain and 3D stability: the bulk modulus lam + 2/3 mu must be positive.
+        _check(
+            "Material",
+            "lam",
+            self.lam,
+            _finite(self.lam) and self.lam + 2.0 * self.mu / 3.0 > 0,
+            f"must satisfy lam > -2/3 mu = {-2.0 * self.mu / 3.0:.6g} Pa (positive bulk modulus)",
+        )
+
+    @property
+    def c_t(self) -> float:
+        """Shear (transverse) wave speed [m/s]."""
+        return math.sqrt(self.mu / self.rho)
+
+    @property
+    def c_l(self) -> float:
+        """Longitudinal (P) wave speed [m/s]."""
+        return math.sqrt((self.lam + 2.0 * self.mu) / self.rho)
+
+    @property
+    def lam_hat(self) -> float:
+        """Non-dimensional Lamé constant lam / mu."""
+        return self.lam / self.mu
+
+    @property
+    def speed_ratio(self) -> float:
+        """c_l / c_t."""
+        return math.sqrt(self.lam_hat + 2.0)
+
+
+# --------------------------------------------------------------------------- lattice
+#: Hole radius in units of a; calibrated against the paper's band gaps (docs/calibration.md).
+DEFAULT_R_OVER_A = 0.45
+
+
+@dataclass(frozen=True)
+class Lattice:
+    """Square lattice of circular vacuum holes.
+
+    Args:
+        a: lattice constant [m] (only sets the physical frequency scale).
+        r_over_a: hole radius in units of a; holes must not touch: 0 < r/a < 0.5.
+    """
+
+    a: float = 1.0e-2
+    r_over_a: float = DEFAULT_R_OVER_A
+
+    def __post_init__(self):
+        _positive("Lattice", "a", self.a)
+        _check(
+            "Lattice",
+            "r_over_a",
+            self.r_over_a,
+            _finite(self.r_over_a) and 0.0 < self.r_over_a < 0.5,
+            "the hole radius must satisfy 0 < r/a < 0.5 (r >= a/2 makes neighbouring holes "
+            "overlap and the solid fall apart)",
+        )
+
+    @property
+    def ligament(self) -> float:
+        """Narrowest solid width between neighbouring holes, in units of a."""
+        return 1.0 - 2.0 * self.r_over_a
+
+
+# --------------------------------------------------------------------------- waveguide
+@dataclass(frozen=True)
+class Waveguide:
+    """W1 line-defect waveguide: two half-crystals separated by a solid strip.
+
+    Args:
+        w: width of the inserted solid strip, in units of a (>= 0; 0 joins the halves).
+        n_rows: lattice rows on each side of the strip.
+        n_cols: lattice columns along the guide (the device length in a).
+    """
+
+    w: float = 0.7
+    n_rows: int = 7
+    n_cols: int = 21
+
+    def __post_init__(self):
+        _check("Waveguide", "w", self.w, _finite(self.w) and self.w >= 0,
+               "strip width must be >= 0")
+        _whole_cells("Waveguide", "n_rows", self.n_rows, minimum=1)
+        _whole_cells("Waveguide", "n_cols", self.n_cols, minimum=1)
+
+
+# --------------------------------------------------------------------------- cavity
+@dataclass(frozen=True)
+class Cavity:
+    """Point-defect cavity: an N x N pixel cell replacing one lattice cell.
+
+    Args:
+        N: pixels per side (even, so the 8-fold symmetric encoding exists).
+        H: intact rows of holes between the cavity and the strip (0, 1, 2, ...).
+        column: column of the cavity counted from the left end of the crystal; ``None``
+            puts it in the middle column.
+        design: N x N array of 0 (vacuum) / 1 (solid), row 0 at the bottom (smallest y),
+            column 0 at the left; ``None`` means all solid (the cell without its hole).
+    """
+
+    N: int = 30
+    H: int = 2
+    column: int | None = None
+    design: np.ndarray | None = field(default=None, compare=False, repr=False)
+
+    def __post_init__(self):
+        _check(
+            "Cavity",
+            "N",
+            self.N,
+            isinstance(self.N, int) and not isinstance(self.N, bool) and self.N >= 2
+            and self.N % 2 == 0,
+            "pixels per side must be an even integer >= 2",
+        )
+        _whole_cells("Cavity", "H", self.H)
+        if self.column is not None:
+            _whole_cells("Cavity", "column", self.column)
+        if self.design is not None:
+            d = np.asarray(self.design)
+            _check(
+                "Cavity",
+                "design",
+                f"array of shape {d.shape}",
+                d.shape == (self.N, self.N),
+                f"must be an N x N = {self.N} x {self.N} array",
+            )
+            _check(
+                "Cavity",
+                "design",
+                "array with values " + str(np.unique(d)[:5]),
+                bool(np.isin(d, (0, 1)).all()),
+                "pixels must be 0 (vacuum) or 1 (solid)",
+            )
+            d = d.astype(np.int8).copy()
+            d.setflags(write=False)
+            object.__setattr__(self, "design", d)
+
+    @property
+    def pixels(self) -> np.ndarray:
+        """The design as an N x N int8 array (all solid when no design was given)."""
+        if self.design is None:
+            return np.ones((self.N, self.N), dtype=np.int8)
+        return self.design
+
+
+# --------------------------------------------------------------------------- ports
+@dataclass(frozen=True)
+class Ports:
+    """Source line, flux lines and the output monitor, in units of a from the crystal's ends.
+
+    Args:
+        source_x: x of the line source, measured from the left end of the crystal.
+        gamma_in_x: x of the input flux line Gamma_in, from the left end.
+        gamma_out_x: x of the output flux line Gamma_out, measured from the RIGHT end.
+        sigma_length: length of the output monitor area Sigma_out (2, 3 or 4 in the paper),
+            which ends at the right end of the crystal.
+    """
+
+    source_x: float = 1.0
+    gamma_in_x: float = 3.0
+    gamma_out_x: float = 3.0
+    sigma_length: float = 3.0
+
+    def __post_init__(self):
+        for name in ("source_x", "gamma_in_x", "gamma_out_x", "sigma_length"):
+            _positive("Ports", name, getattr(self, name))
+        _check(
+            "Ports",
+            "gamma_in_x",
+            self.gamma_in_x,
+            self.gamma_in_x > self.source_x,
+            f"Gamma_in must lie downstream of the source (source_x = {self.source_x})",
+        )
+
+
+# --------------------------------------------------------------------------- PML
+@dataclass(frozen=True)
+class PML:
+    """Perfectly matched layers on the four sides of the crystal.
+
+    The lattice continues into every layer, so thicknesses are whole numbers of cells.
+
+    Args:
+        left, right, bottom, top: thickness of each layer, in lattice cells.
+        profile: stretch profile ``"polynomial"``: s = 1 - i alpha (d/L)^order (frequency
+            scaled by the solver).
+        alpha: strength of the stretch.
+        order: polynomial order of the profile.
+    """
+
+    left: int = 10
+    right: int = 10
+    bottom: int = 2
+    top: int = 2
+    profile: str = "polynomial"
+    alpha: float = 1.5
+    order: int = 2
+
+    def __post_init__(self):
+        for name in ("left", "right", "bottom", "top"):
+            _whole_cells("PML", name, getattr(self, name), minimum=1)
+        _check("PML", "profile", self.profile, self.profile in ("polynomial",),
+               "allowed profiles: 'polynomial'")
+        _positive("PML", "alpha", self.alpha)
+        _whole_cells("PML", "order", self.order, minimum=1)
+
+
+# --------------------------------------------------------------------------- resolution
+@dataclass(frozen=True)
+class Resolution:
+    """Mesh and element resolution (lengths in a).
+
+    Args:
+        h_bulk: element size away from ligaments.
+        ligament_elements: elements across the narrowest ligament between two holes.
+        h_cavity: element size in the cavity cell; ``None`` uses one pixel (a/N) or h_bulk,
+            whichever is smaller.
+        degree: Lagrange degree of the displacement field.
+        geometry_order: polynomial order of the mesh geometry (2 = curved hole boundaries).
+    """
+
+    h_bulk: float = 0.1
+    ligament_elements: int = 2
+    h_cavity: float | None = None
+    degree: int = 2
+    geometry_order: int = 2
+
+    def __post_init__(self):
+        _check("Resolution", "h_bulk", self.h_bulk,
+               _finite(self.h_bulk) and 0 < self.h_bulk <= 1.0, "must lie in (0, 1] (units of a)")
+        _whole_cells("Resolution", "ligament_elements", self.ligament_elements, minimum=1)
+        if self.h_cavity is not None:
+            _check("Resolution", "h_cavity", self.h_cavity,
+                   _finite(self.h_cavity) and 0 < self.h_cavity <= 1.0,
+                   "must lie in (0, 1] (units of a)")
+        _check("Resolution", "degree", self.degree, self.degree in (1, 2, 3, 4),
+               "Lagrange degree must be 1, 2, 3 or 4")
+        _check("Resolution", "geometry_order", self.geometry_order,
+               self.geometry_order in (1, 2), "geometry order must be 1 or 2")
+
+    def ligament_size(self, lattice: Lattice) -> float:
+        """Element size at the ligaments of ``lattice``."""
+        return min(self.h_bulk, lattice.ligament / self.ligament_elements)
+
+    def cavity_size(self, N: int) -> float:
+        """Element size inside an N x N pixel cavity."""
+        h = self.h_cavity if self.h_cavity is not None else 1.0 / N
+        return min(h, self.h_bulk)
+
+
+# --------------------------------------------------------------------------- device
+_DEVICES = ("drop_filter", "unit_cell", "waveguide_supercell")
+
+
+@dataclass(frozen=True)
+class DeviceConfig:
+    """Everything that defines one device model (what a TOML config file holds)."""
+
+    device: str = "drop_filter"
+    material: Material = field(default_factory=Material)
+    lattice: Lattice = field(default_factory=Lattice)
+    waveguide: Waveguide = field(default_factory=Waveguide)
+    cavity: Cavity = field(default_factory=Cavity)
+    ports: Ports = field(default_factory=Ports)
+    pml: PML = field(default_factory=PML)
+    resolution: Resolution = field(default_factory=Resolution)
+
+    def __post_init__(self):
+        _check("DeviceConfig", "device", self.device, self.device in _DEVICES,
+               f"allowed devices: {', '.join(_DEVICES)}")
+        for f in fields(self):
+            if f.name != "device" and not isinstance(getattr(self, f.name), f.default_factory):
+                raise ParameterError(
+                    f"DeviceConfig.{f.name} must be a {f.default_factory.__name__}, "
+                    f"got {type(getattr(self, f.name)).__name__}"
+                )
+
+    def layout(self):
+        """The pure-Python layout of this device (validates cross-field constraints)."""
+        from pncdolfinx.geometry import layouts
+
+        if self.device == "drop_filter":
+            return layouts.drop_filter(self)
+        if self.device == "unit_cell":
+            return layouts.unit_cell(self.lattice)
+        return layouts.waveguide_supercell(self.lattice, self.waveguide)

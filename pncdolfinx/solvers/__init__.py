@@ -1,0 +1,1 @@
+"""PETSc/SLEPc solvers: Bloch eigenproblems, harmonic solves, cavity eigenmodes."""

@@ -1,0 +1,155 @@
+"""Pictures: meshes, designs (matplotlib, offscreen). Computes no physics.
+
+matplotlib is imported inside the functions, so ``import pncdolfinx.viz`` stays cheap.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from pncdolfinx.geometry.layouts import Layout
+
+__all__ = ["plot_design", "plot_mesh", "read_msh_triangles"]
+
+_GROUP_COLOURS = {
+    "solid": "#b9c6d6",
+    "cavity": "#f2b35e",
+    "sigma_out": "#8fd18b",
+    "pml_left": "#d9d9d9",
+    "pml_right": "#d9d9d9",
+    "pml_bottom": "#ebebeb",
+    "pml_top": "#ebebeb",
+    "pml_corners": "#f5f5f5",
+}
+_LINE_COLOURS = {"source": "#d62728", "gamma_in": "#1f77b4", "gamma_out": "#9467bd"}
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def read_msh_triangles(path: str | Path) -> dict[str, np.ndarray]:
+    """Vertex triangles of every 2D physical group of a ``.msh`` file.
+
+    Returns:
+        ``{group name: (n, 3, 2) array of triangle vertex coordinates}``.
+    """
+    import gmsh
+
+    gmsh.initialize(interruptible=False)
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.open(str(path))
+        tags, coords, _ = gmsh.model.mesh.getNodes()
+        xy = np.zeros((int(tags.max()) + 1, 2))
+        xy[tags] = coords.reshape(-1, 3)[:, :2]
+        out = {}
+        for dim, ptag in gmsh.model.getPhysicalGroups(2):
+            name = gmsh.model.getPhysicalName(dim, ptag)
+            tris = []
+            for ent in gmsh.model.getEntitiesForPhysicalGroup(dim, ptag):
+                types, _, nodes = gmsh.model.mesh.getElements(2, ent)
+                for t, n in zip(types, nodes, strict=True):
+                    nn = gmsh.model.mesh.getElementProperties(t)[3]
+                    tris.append(n.reshape(-1, nn)[:, :3])
+            if tris:
+                out[name] = xy[np.concatenate(tris).astype(int)]
+        return out
+    finally:
+        gmsh.finalize()
+
+
+def _draw_layout_overlay(ax, layout: Layout) -> None:
+    import matplotlib.patches as mpatches
+
+    i = layout.interior
+    ax.add_patch(mpatches.Rectangle((i.x0, i.y0), i.x1 - i.x0, i.y1 - i.y0, fill=False,
+                                    lw=1.0, ls="--", ec="k", label="crystal / PML"))
+    for c in layout.cavities:
+        r = c.rect
+        ax.add_patch(mpatches.Rectangle((r.x0, r.y0), r.x1 - r.x0, r.y1 - r.y0, fill=False,
+                                        lw=1.2, ec="#c45500"))
+    for name, seg in layout.lines:
+        ax.plot([seg.x0, seg.x1], [seg.y0, seg.y1], lw=2.0,
+                color=_LINE_COLOURS.get(name, "k"), label=name)
+
+
+def plot_mesh(path: str | Path, layout: Layout, out: str | Path, *, title: str = "") -> Path:
+    """Picture of a device mesh: physical groups coloured, ports and cavity outlined.
+
+    Two panels: the whole model, and a zoom on the first cavity (or the model centre) with
+    the element edges drawn.
+
+    Args:
+        path: the ``.msh`` file.
+        layout: the layout the mesh was built from (for the overlay).
+        out: PNG file to write.
+        title: figure title.
+
+    Returns:
+        The PNG path.
+    """
+    plt = _pyplot()
+    from matplotlib.collections import PolyCollection
+    from matplotlib.patches import Patch
+
+    groups = read_msh_triangles(path)
+    box = layout.box
+    if layout.cavities:
+        cx, cy = layout.cavities[0].rect.center
+        half = 1.6
+    else:
+        (cx, cy), half = box.center, 0.6 * max(box.x1 - box.x0, box.y1 - box.y0)
+    aspect = (box.x1 - box.x0) / (box.y1 - box.y0)
+    fig, axes = plt.subplots(1, 2, figsize=(6.0 * min(aspect, 2.5) + 5.0, 6.0),
+                             gridspec_kw={"width_ratios": [min(aspect, 2.5), 1.0]})
+    for k, ax in enumerate(axes):
+        for name, tri in groups.items():
+            colour = _GROUP_COLOURS.get(name, "#c7b3e6")
+            edge = "#4d4d4d" if k == 1 else "face"
+            ax.add_collection(PolyCollection(tri, facecolors=colour, edgecolors=edge,
+                                             linewidths=0.15 if k == 1 else 0.0,
+                                             rasterized=True))
+        _draw_layout_overlay(ax, layout)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x / a")
+        ax.set_ylabel("y / a")
+    axes[0].set_xlim(box.x0, box.x1)
+    axes[0].set_ylim(box.y0, box.y1)
+    axes[1].set_xlim(cx - half, cx + half)
+    axes[1].set_ylim(cy - half, cy + half)
+    axes[1].set_title("cavity and its neighbourhood" if layout.cavities else "mesh")
+    handles = [Patch(color=_GROUP_COLOURS.get(n, "#c7b3e6"), label=n) for n in groups]
+    lines, labels = axes[0].get_legend_handles_labels()
+    axes[0].legend(handles + lines, [h.get_label() for h in handles] + labels,
+                   loc="upper left", bbox_to_anchor=(0.0, -0.12), ncol=6, fontsize=8)
+    n_tri = sum(len(t) for t in groups.values())
+    fig.suptitle(title or f"{layout.name}: {n_tri} triangles")
+    fig.tight_layout()
+    out = Path(out)
+    fig.savefig(out, dpi=150, bbox_inches="tight")
+    plt.close(fig)
+    return out
+
+
+def plot_design(design, out: str | Path, *, title: str = "") -> Path:
+    """Pixel picture of a cavity design (solid dark, vacuum white, row 0 at the bottom)."""
+    plt = _pyplot()
+    d = np.asarray(design)
+    fig, ax = plt.subplots(figsize=(4, 4))
+    ax.imshow(d, cmap="Greys", origin="lower", vmin=0, vmax=1, interpolation="nearest")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.set_title(title or f"{d.shape[0]} x {d.shape[1]} design, {int(d.sum())} solid pixels")
+    fig.tight_layout()
+    out = Path(out)
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
