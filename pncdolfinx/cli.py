@@ -3,6 +3,7 @@
 ::
 
     pnc mesh CONFIG [-o OUTDIR]      # mesh a device: .msh, XDMF, PNG picture, JSON summary
+    pnc bands CONFIG [-o OUTDIR]     # Bloch bands, gaps, waveguide dispersion: JSON + PNG
 
 Every command reads a TOML config (see :mod:`pncdolfinx.config`) and writes its results
 under an output folder (default ``results/<config name>/``). Only rank 0 prints and writes
@@ -75,6 +76,39 @@ def cmd_mesh(args) -> int:
     return 0
 
 
+def cmd_bands(args) -> int:
+    """Unit-cell bands, gaps and the waveguide dispersion of the configured lattice."""
+    from pncdolfinx.bands import compute_bands
+    from pncdolfinx.config import load_config, load_study
+
+    comm = _comm()
+    cfg = load_config(args.config)
+    study = load_study(args.config, "bands")
+    if args.no_supercell:
+        import dataclasses
+
+        study = dataclasses.replace(study, supercell=False)
+    out = _outdir(args, comm)
+    t0 = time.perf_counter()
+    result = compute_bands(cfg, study, comm=comm, cache=args.cache,
+                           progress=lambda msg: _say(comm, "  " + msg))
+    if comm.rank == 0:
+        result.save(out / "bands.json")
+        from pncdolfinx.viz import plot_bands
+
+        plot_bands(result.to_dict(), out / "bands.png",
+                   title=f"{Path(args.config).name}: r/a = {cfg.lattice.r_over_a:g}")
+        for pol, cell in result.unit_cell.items():
+            for g in cell.gaps:
+                print(f"{pol:8s} gap {g.lower:.4f} - {g.upper:.4f} W "
+                      f"({100 * g.relative:.1f}%)")
+            guide = result.waveguide.get(pol)
+            if guide is not None:
+                print(f"{pol:8s} guided modes per k_x: max {int(guide.guided_count().max())}")
+    _say(comm, f"  wrote {out}/bands.json, bands.png in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
 def _write_xdmf(dm, path: Path) -> None:
     import dolfinx.io
 
@@ -96,6 +130,12 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("--cache", help="mesh cache folder (default $PNC_MESH_CACHE or ./meshes)")
     m.add_argument("--verbose", action="store_true", help="show gmsh's own output")
     m.set_defaults(func=cmd_mesh)
+    b = sub.add_parser("bands", help="band structure, gaps and waveguide dispersion")
+    b.add_argument("config", help="TOML config file (tables [lattice], [material], [bands], ...)")
+    b.add_argument("-o", "--output", help="output folder (default results/<config name>)")
+    b.add_argument("--cache", help="mesh cache folder")
+    b.add_argument("--no-supercell", action="store_true", help="skip the waveguide dispersion")
+    b.set_defaults(func=cmd_bands)
     return p
 
 

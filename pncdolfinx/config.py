@@ -47,6 +47,7 @@ import numpy as np
 from pncdolfinx.geometry.design import checkerboard
 from pncdolfinx.params import (
     PML,
+    Bands,
     Cavity,
     DeviceConfig,
     Lattice,
@@ -69,6 +70,8 @@ SECTIONS = {
     "pml": PML,
     "resolution": Resolution,
 }
+#: Tables of what a command computes (not part of the device).
+STUDIES = {"bands": Bands}
 _TOP_KEYS = ("device",)
 
 
@@ -139,6 +142,14 @@ def _build(section: str, cls, table, source: str, base_dir: Path | None):
         raise ConfigError(f"{source}: [{section}] {e}") from e
 
 
+def _check_tables(data: dict, source: str) -> None:
+    unknown = sorted(set(data) - set(SECTIONS) - set(STUDIES) - set(_TOP_KEYS))
+    if unknown:
+        raise ConfigError(f"{source}: unknown table(s) or key(s) {', '.join(map(repr, unknown))};"
+                          f" valid tables: {', '.join([*SECTIONS, *STUDIES])}; valid top-level "
+                          f"keys: {', '.join(_TOP_KEYS)}")
+
+
 def config_from_dict(data: dict, *, source: str = "<dict>",
                      base_dir: Path | None = None) -> DeviceConfig:
     """Build a :class:`DeviceConfig` from a parsed TOML document.
@@ -148,11 +159,7 @@ def config_from_dict(data: dict, *, source: str = "<dict>",
         source: name used in error messages (the file name).
         base_dir: folder for relative file names in the document.
     """
-    unknown = sorted(set(data) - set(SECTIONS) - set(_TOP_KEYS))
-    if unknown:
-        raise ConfigError(f"{source}: unknown table(s) or key(s) {', '.join(map(repr, unknown))};"
-                          f" valid tables: {', '.join(SECTIONS)}; valid top-level keys: "
-                          f"{', '.join(_TOP_KEYS)}")
+    _check_tables(data, source)
     parts = {name: _build(name, cls, data[name], source, base_dir)
              for name, cls in SECTIONS.items() if name in data}
     try:
@@ -161,13 +168,24 @@ def config_from_dict(data: dict, *, source: str = "<dict>",
         raise ConfigError(f"{source}: {e}") from e
 
 
-def load_config(path: str | Path) -> DeviceConfig:
-    """Read a TOML config file into a :class:`DeviceConfig` (see the module docstring)."""
+def _read(path: str | Path) -> tuple[dict, Path]:
     path = Path(path)
     if not path.exists():
         raise ConfigError(f"config file {path} does not exist")
     try:
-        data = tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text()), path
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path}: not valid TOML: {e}") from e
+
+
+def load_config(path: str | Path) -> DeviceConfig:
+    """Read a TOML config file into a :class:`DeviceConfig` (see the module docstring)."""
+    data, path = _read(path)
     return config_from_dict(data, source=str(path), base_dir=path.parent)
+
+
+def load_study(path: str | Path, name: str):
+    """The study table ``name`` of a config file (e.g. ``[bands]``), defaults if absent."""
+    data, path = _read(path)
+    _check_tables(data, str(path))
+    return _build(name, STUDIES[name], data.get(name, {}), str(path), path.parent)

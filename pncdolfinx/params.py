@@ -18,6 +18,7 @@ import numpy as np
 __all__ = [
     "PML",
     "W_DEFINITION",
+    "Bands",
     "Cavity",
     "DeviceConfig",
     "Lattice",
@@ -61,8 +62,9 @@ def _whole_cells(cls: str, name: str, value, minimum: int = 0) -> None:
 # --------------------------------------------------------------------------- frequency unit
 #: Definition of the normalized frequency W used for every user-facing frequency.
 #: ``"fa/ct"`` means W = omega a / (2 pi c_t) = f a / c_t; ``"omega_a/(pi ct)"`` is the
-#: formula printed in the paper, W = omega a / (pi c_t). Which one the paper's numbers follow
-#: is settled by the band-structure calibration (docs/calibration.md).
+#: formula printed in the paper, W = omega a / (pi c_t). The paper's numbers follow f a/c_t:
+#: with it, one hole radius reproduces both of its gaps to 0.1%, while the printed formula
+#: would double every frequency (docs/calibration.md).
 W_DEFINITION = "fa/ct"
 _W_FACTOR = {"fa/ct": 2.0 * math.pi, "omega_a/(pi ct)": math.pi}
 
@@ -134,8 +136,9 @@ class Material:
 
 
 # --------------------------------------------------------------------------- lattice
-#: Hole radius in units of a; calibrated against the paper's band gaps (docs/calibration.md).
-DEFAULT_R_OVER_A = 0.45
+#: Hole radius in units of a, fitted to the paper's SH and in-plane gap edges
+#: (docs/calibration.md, examples/calibrate_lattice.py).
+DEFAULT_R_OVER_A = 0.4748
 
 
 @dataclass(frozen=True)
@@ -351,6 +354,58 @@ class Resolution:
         """Element size inside an N x N pixel cavity."""
         h = self.h_cavity if self.h_cavity is not None else 1.0 / N
         return min(h, self.h_bulk)
+
+
+# --------------------------------------------------------------------------- bands
+_POLARIZATIONS = ("sh", "inplane")
+
+
+@dataclass(frozen=True)
+class Bands:
+    """What ``pnc bands`` computes.
+
+    Args:
+        polarizations: any of ``"sh"`` (out-of-plane) and ``"inplane"`` (plane strain).
+        path: high-symmetry points of the k path (``G``, ``X``, ``M``, ``Y``).
+        n_per_segment: k-points per path segment.
+        n_bands: bands computed on the unit cell.
+        n_interior: k-points sampled inside the irreducible zone to check that the gap
+            edges lie on the path (0 skips the check).
+        supercell: also compute the waveguide dispersion on a one-column supercell.
+        n_kx: k_x points over [0, pi/a] for the supercell.
+        n_ky: k_y points over [0, pi/a] for the projected bulk bands.
+        n_modes: supercell eigenvalues computed around mid-gap (guided and bulk).
+        targets_sh, targets_inplane: target frequencies W to mark on the diagram.
+    """
+
+    polarizations: tuple[str, ...] = _POLARIZATIONS
+    path: tuple[str, ...] = ("G", "X", "M", "G")
+    n_per_segment: int = 12
+    n_bands: int = 8
+    n_interior: int = 0
+    supercell: bool = True
+    n_kx: int = 21
+    n_ky: int = 7
+    n_modes: int = 16
+    targets_sh: tuple[float, ...] = (0.382547, 0.6263142, 0.7126512)
+    targets_inplane: tuple[float, ...] = (0.394831, 0.5243017, 0.6102969)
+
+    def __post_init__(self):
+        for name in ("polarizations", "path", "targets_sh", "targets_inplane"):
+            object.__setattr__(self, name, tuple(getattr(self, name)))
+        _check("Bands", "polarizations", self.polarizations,
+               len(self.polarizations) > 0 and set(self.polarizations) <= set(_POLARIZATIONS),
+               f"choose from {', '.join(_POLARIZATIONS)}")
+        _check("Bands", "path", self.path, len(self.path) >= 2
+               and set(self.path) <= {"G", "X", "M", "Y"},
+               "a k path needs at least 2 of the points G, X, M, Y")
+        for name, minimum in (("n_per_segment", 1), ("n_bands", 2), ("n_interior", 0),
+                              ("n_kx", 2), ("n_ky", 2), ("n_modes", 1)):
+            _whole_cells("Bands", name, getattr(self, name), minimum=minimum)
+        for name in ("targets_sh", "targets_inplane"):
+            _check("Bands", name, getattr(self, name),
+                   all(_finite(w) and w > 0 for w in getattr(self, name)),
+                   "target frequencies must be > 0")
 
 
 # --------------------------------------------------------------------------- device

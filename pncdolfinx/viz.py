@@ -11,7 +11,7 @@ import numpy as np
 
 from pncdolfinx.geometry.layouts import Layout
 
-__all__ = ["plot_design", "plot_mesh", "read_msh_triangles"]
+__all__ = ["plot_bands", "plot_design", "plot_mesh", "read_msh_triangles"]
 
 _GROUP_COLOURS = {
     "solid": "#b9c6d6",
@@ -151,5 +151,83 @@ def plot_design(design, out: str | Path, *, title: str = "") -> Path:
     fig.tight_layout()
     out = Path(out)
     fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
+def plot_bands(data: dict, out: str | Path, *, title: str = "") -> Path:
+    """Band diagram in the style of the paper's Fig. 2, from a ``bands.json`` dict.
+
+    One row per polarization: the unit-cell bands along the k path with the complete gaps
+    shaded, and (when computed) the waveguide dispersion: projected bulk bands in grey,
+    guided modes coloured by their mirror parity about the strip (solid: symmetric, dashed:
+    antisymmetric), target frequencies marked by hollow circles on the guided branches.
+
+    Args:
+        data: the dict written by :meth:`pncdolfinx.bands.BandStudy.save`.
+        out: PNG file to write.
+        title: figure title.
+
+    Returns:
+        The PNG path.
+    """
+    plt = _pyplot()
+    pols = list(data["unit_cell"])
+    fig, axes = plt.subplots(len(pols), 2, figsize=(11, 4.6 * len(pols)), squeeze=False,
+                             gridspec_kw={"width_ratios": [1.6, 1.0]})
+    names = {"sh": "out-of-plane (SH)", "inplane": "in-plane (P-SV)"}
+    for row, pol in zip(axes, pols, strict=True):
+        cell = data["unit_cell"][pol]
+        x, W = np.asarray(cell["x"]), np.asarray(cell["W"])
+        ax = row[0]
+        for g in cell["gaps"]:
+            ax.axhspan(g["lower"], g["upper"], color="#ffd27f", alpha=0.5, lw=0)
+            ax.text(x[-1] * 0.98, 0.5 * (g["lower"] + g["upper"]),
+                    f"{g['lower']:.3f}-{g['upper']:.3f}\n({100 * g['relative']:.1f}%)",
+                    ha="right", va="center", fontsize=8)
+        ax.plot(x, W, color="k", lw=1.2)
+        ax.set_xticks(x[np.asarray(cell["ticks"])],
+                      [lb.replace("G", "Γ") for lb in cell["labels"]])
+        ax.set_xlim(x[0], x[-1])
+        ax.set_ylim(0, float(np.nanmax(W)) * 1.02)
+        ax.set_ylabel("W = f a / c_t" if data.get("W_definition") == "fa/ct" else "W")
+        ax.set_title(f"unit cell, {names.get(pol, pol)}, r/a = {data['r_over_a']:.4g}")
+        ax.grid(alpha=0.3)
+        ax = row[1]
+        guide = data.get("waveguide", {}).get(pol)
+        if guide is None:
+            ax.set_visible(False)
+            continue
+        kx = np.asarray(guide["kx"]) / np.pi
+        proj = np.asarray(guide["projected"])
+        for b in range(proj.shape[1]):
+            ax.fill_between(kx, proj[:, b, 0], proj[:, b, 1], color="0.75", lw=0)
+        modes = np.asarray(guide["modes"], dtype=float)
+        guided = np.asarray(guide["guided"], dtype=bool)
+        parity = np.asarray(guide["parity"])
+        sym = guided & (parity > 0)
+        anti = guided & (parity <= 0)
+        ax.plot(np.broadcast_to(kx[:, None], modes.shape)[sym], modes[sym], "o", ms=3.5,
+                color="#1f77b4", label="guided, symmetric")
+        ax.plot(np.broadcast_to(kx[:, None], modes.shape)[anti], modes[anti], "s", ms=3.5,
+                mfc="none", color="#d62728", label="guided, antisymmetric")
+        gap = guide.get("gap")
+        if gap:
+            ax.set_ylim(gap["lower"] - 0.15 * (gap["upper"] - gap["lower"]),
+                        gap["upper"] + 0.15 * (gap["upper"] - gap["lower"]))
+        for w, hits in guide.get("target_crossings", {}).items():
+            ax.axhline(float(w), color="#2ca02c", lw=0.8, ls=":")
+            k_hit = np.array([h[0] for h in hits]) / np.pi
+            ax.plot(k_hit, np.full(len(k_hit), float(w)), "o", ms=9, mfc="none", mec="#2ca02c",
+                    mew=1.5)
+        ax.set_xlim(0, 1)
+        ax.set_xlabel("k_x a / π")
+        ax.set_title("W1 waveguide: projected bands (grey), guided modes")
+        ax.legend(fontsize=7, loc="lower right")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    out = Path(out)
+    fig.savefig(out, dpi=130)
     plt.close(fig)
     return out

@@ -136,6 +136,10 @@ def test_supercell_areas(mesh_cache):
     lo = np.sort(x[np.isclose(x[:, 0], -0.5)][:, 1])
     hi = np.sort(x[np.isclose(x[:, 0], 0.5)][:, 1])
     assert np.allclose(lo, hi, atol=1e-12)
+    y0, y1 = lay.box.y0, lay.box.y1  # periodic in y too (an array of far-apart guides)
+    lo = np.sort(x[np.isclose(x[:, 1], y0)][:, 0])
+    hi = np.sort(x[np.isclose(x[:, 1], y1)][:, 0])
+    assert len(lo) > 2 and np.allclose(lo, hi, atol=1e-12)
 
 
 def test_cache_is_used(mesh_cache):

@@ -377,16 +377,20 @@ def unit_cell(lattice: Lattice) -> Layout:
     return Layout("unit_cell", box, box, (block,), periodic=("x", "y"))
 
 
-def waveguide_supercell(lattice: Lattice, waveguide: Waveguide) -> Layout:
+def waveguide_supercell(lattice: Lattice, waveguide: Waveguide, *,
+                        periodic_y: bool = True) -> Layout:
     """One column of the W1 waveguide: ``n_rows`` cells on each side of the strip.
 
-    The supercell spans x in [-1/2, 1/2] and is periodic in x; its top and bottom are
-    traction-free.
+    The supercell spans x in [-1/2, 1/2] and is periodic in x. With ``periodic_y`` (the
+    default) it is periodic in y as well, so it models an array of guides ``2 n_rows + w``
+    apart: no free surfaces, hence no surface states in the gap, and for enough rows the
+    guides do not couple. Without it, top and bottom are traction-free.
     """
     n = int(waveguide.n_rows)
     below, above, strips = _w1_section(-0.5, 1, waveguide.w, n, n, lattice.r_over_a)
     box = Rect(-0.5, below.y0, 0.5, above.y0 + n)
-    return Layout("waveguide_supercell", box, box, (below, above), strips, periodic=("x",))
+    return Layout("waveguide_supercell", box, box, (below, above), strips,
+                  periodic=("x", "y") if periodic_y else ("x",))
 
 
 def drop_filter(

@@ -1,0 +1,1 @@
+"""Post-processing on plain arrays: band gaps, fluxes, spectra, Q factors."""
