@@ -4,6 +4,7 @@
 
     pnc mesh CONFIG [-o OUTDIR]      # mesh a device: .msh, XDMF, PNG picture, JSON summary
     pnc bands CONFIG [-o OUTDIR]     # Bloch bands, gaps, waveguide dispersion: JSON + PNG
+    pnc spectrum CONFIG [--check-pml] # transmission spectrum, resonances; PML reflection
 
 Every command reads a TOML config (see :mod:`pncdolfinx.config`) and writes its results
 under an output folder (default ``results/<config name>/``). Only rank 0 prints and writes
@@ -109,6 +110,47 @@ def cmd_bands(args) -> int:
     return 0
 
 
+def cmd_spectrum(args) -> int:
+    """Transmission spectrum with adaptive refinement, or the PML check of the guide."""
+    from pncdolfinx.config import load_config, load_study
+    from pncdolfinx.spectrum import check_pml, compute_spectrum
+
+    comm = _comm()
+    cfg = load_config(args.config)
+    sweep = load_study(args.config, "spectrum")
+    out = _outdir(args, comm)
+    t0 = time.perf_counter()
+    say = lambda msg: _say(comm, "  " + msg)  # noqa: E731
+    if args.check_pml:
+        from pncdolfinx.params import Bands
+
+        targets = sweep.check_W or (Bands().targets_sh if sweep.polarization == "sh"
+                                    else Bands().targets_inplane)
+        result = check_pml(cfg, sweep.polarization, targets, comm=comm, cache=args.cache,
+                           progress=say)
+        if comm.rank == 0:
+            (out / "pml_check.json").write_text(json.dumps(result.to_dict(), indent=1))
+        worst = max(result.reflection)
+        _say(comm, f"  worst PML power reflection {worst:.2e} "
+                   f"({'OK' if worst < 0.01 else 'ABOVE 1%'}); wrote {out}/pml_check.json")
+        return 0
+    _say(comm, f"spectrum of {cfg.device}, {sweep.polarization}, W in "
+               f"[{sweep.W_min}, {sweep.W_max}], at most {sweep.max_solves} frequencies")
+    spec = compute_spectrum(cfg, sweep, comm=comm, cache=args.cache, outdir=out, progress=say)
+    if comm.rank == 0:
+        spec.save(out / "spectrum.json")
+        from pncdolfinx.viz import plot_spectrum
+
+        plot_spectrum(spec.to_dict(), out / "spectrum.png", title=Path(args.config).name)
+    for r in spec.resonances:
+        _say(comm, f"  {r.kind} at W0 = {r.W0:.7f}: Q = {r.Q:.4g} (FWHM {r.fwhm:.3g}, "
+                   f"{r.samples_in_fwhm} samples), efficiency {100 * r.efficiency:.1f}%")
+    _say(comm, f"  {len(spec.W)} frequencies, {spec.dofs} dofs, "
+               f"{spec.seconds_per_frequency:.1f} s each; wrote {out}/spectrum.json, "
+               f"spectrum.png in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
 def _write_xdmf(dm, path: Path) -> None:
     import dolfinx.io
 
@@ -136,6 +178,13 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--cache", help="mesh cache folder")
     b.add_argument("--no-supercell", action="store_true", help="skip the waveguide dispersion")
     b.set_defaults(func=cmd_bands)
+    s = sub.add_parser("spectrum", help="transmission spectrum, resonances, Q, efficiency")
+    s.add_argument("config", help="TOML config file (device tables and [spectrum])")
+    s.add_argument("-o", "--output", help="output folder (default results/<config name>)")
+    s.add_argument("--cache", help="mesh cache folder")
+    s.add_argument("--check-pml", action="store_true",
+                   help="measure the PML reflection of the straight guide instead")
+    s.set_defaults(func=cmd_spectrum)
     return p
 
 

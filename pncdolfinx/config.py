@@ -55,6 +55,7 @@ from pncdolfinx.params import (
     ParameterError,
     Ports,
     Resolution,
+    Sweep,
     Waveguide,
 )
 
@@ -71,7 +72,7 @@ SECTIONS = {
     "resolution": Resolution,
 }
 #: Tables of what a command computes (not part of the device).
-STUDIES = {"bands": Bands}
+STUDIES = {"bands": Bands, "spectrum": Sweep}
 _TOP_KEYS = ("device",)
 
 

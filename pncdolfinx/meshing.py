@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from pncdolfinx import _stack  # noqa: F401  (must precede dolfinx)
-from pncdolfinx.geometry.layouts import Layout
+from pncdolfinx.geometry.layouts import OUTER_SIDES, Layout
 from pncdolfinx.params import Resolution
 
 __all__ = [
@@ -42,7 +42,7 @@ __all__ = [
 ]
 
 #: Bump when the mesher's output for the same input changes (invalidates the cache).
-MESH_FORMAT = 1
+MESH_FORMAT = 3
 FACET_TAG_OFFSET = 100
 #: Minimum elements around a hole: keeps the curved (P2) boundary area error below 1e-6.
 CIRCLE_ELEMENTS = 64
@@ -133,6 +133,20 @@ def _size_fields(layout: Layout, res: Resolution, r: float) -> None:
         field_.setNumber(thr, "DistMin", 0.5 * neck)
         field_.setNumber(thr, "DistMax", 0.5 * neck + 4.0 * (res.h_bulk - h) + 1e-3)
         fields.append(thr)
+    if layout.lines:  # flux lines: stresses on them converge as h^p, so halve h there
+        h = 0.5 * res.h_bulk
+        pts = np.concatenate([np.linspace([g.x0, g.y0], [g.x1, g.y1],
+                                          max(2, int(np.ceil(g.length / (0.5 * h))) + 1))
+                              for _, g in layout.lines])
+        dist = field_.add("Distance")
+        field_.setNumbers(dist, "PointsList", _add_points(pts))
+        thr = field_.add("Threshold")
+        field_.setNumber(thr, "InField", dist)
+        field_.setNumber(thr, "SizeMin", h)
+        field_.setNumber(thr, "SizeMax", res.h_bulk)
+        field_.setNumber(thr, "DistMin", 2.0 * h)
+        field_.setNumber(thr, "DistMax", 2.0 * h + 4.0 * res.h_bulk)
+        fields.append(thr)
     for c in layout.cavities:
         box = field_.add("Box")
         rect = c.rect
@@ -174,6 +188,19 @@ def _classify_faces(layout: Layout, faces: list[int]) -> dict[str, list[int]]:
     return groups
 
 
+def _box_side(bb, box) -> str | None:
+    """Which side of the model box a straight curve with bounding box ``bb`` lies on."""
+    if abs(bb[0] - bb[2]) < _TOL:
+        for side, x in (("left", box.x0), ("right", box.x1)):
+            if abs(bb[0] - x) < _TOL:
+                return side
+    if abs(bb[1] - bb[3]) < _TOL:
+        for side, y in (("bottom", box.y0), ("top", box.y1)):
+            if abs(bb[1] - y) < _TOL:
+                return side
+    return None
+
+
 def _classify_curves(layout: Layout, face_group: dict[int, str]) -> dict[str, list[int]]:
     import gmsh
 
@@ -191,11 +218,9 @@ def _classify_curves(layout: Layout, face_group: dict[int, str]) -> dict[str, li
                     and bb[3] <= sy1 + _TOL):
                 groups[name].append(c)
         if len(adjacent) == 1:  # a boundary of the solid
-            on_box = (abs(bb[0] - bb[2]) < _TOL and min(abs(bb[0] - box.x0), abs(bb[0] - box.x1))
-                      < _TOL) or (abs(bb[1] - bb[3]) < _TOL
-                                  and min(abs(bb[1] - box.y0), abs(bb[1] - box.y1)) < _TOL)
-            if on_box:
-                groups["outer"].append(c)
+            side = _box_side(bb, box)
+            if side:
+                groups[f"outer_{side}"].append(c)
             elif adjacent[0] in cavity_names or (gmsh.model.getType(1, c) != "Circle" and any(
                     _inside(bb, cav.rect) for cav in layout.cavities)):
                 groups["pixels"].append(c)
@@ -389,7 +414,9 @@ class DeviceMesh:
         return self.cell_tags.find(self._tag(self.cell_groups, name))
 
     def facets(self, name: str) -> np.ndarray:
-        """Local facet indices of the group ``name``."""
+        """Local facet indices of the group ``name`` (``"outer"``: all four box sides)."""
+        if name == "outer":
+            return np.unique(np.concatenate([self.facets(f"outer_{s}") for s in OUTER_SIDES]))
         return self.facet_tags.find(self._tag(self.facet_groups, name))
 
     @staticmethod

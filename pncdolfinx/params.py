@@ -26,6 +26,7 @@ __all__ = [
     "ParameterError",
     "Ports",
     "Resolution",
+    "Sweep",
     "W_from_omega_hat",
     "Waveguide",
     "omega_hat_from_W",
@@ -301,8 +302,8 @@ class PML:
     bottom: int = 2
     top: int = 2
     profile: str = "polynomial"
-    alpha: float = 1.5
-    order: int = 2
+    alpha: float = 1.0
+    order: int = 3
 
     def __post_init__(self):
         for name in ("left", "right", "bottom", "top"):
@@ -406,6 +407,53 @@ class Bands:
             _check("Bands", name, getattr(self, name),
                    all(_finite(w) and w > 0 for w in getattr(self, name)),
                    "target frequencies must be > 0")
+
+
+# --------------------------------------------------------------------------- spectra
+@dataclass(frozen=True)
+class Sweep:
+    """A transmission spectrum: frequency range, adaptive refinement, solve budget.
+
+    Args:
+        polarization: ``"sh"`` or ``"inplane"`` (the P wave).
+        W_min, W_max: range of the normalized frequency W.
+        n_points: points of the initial uniform sweep.
+        max_solves: bound on the number of frequencies solved (initial + refinement).
+        min_fwhm_samples: refine until every resonance's FWHM holds this many samples.
+        max_q: do not resolve resonances narrower than W0 / max_q.
+        prominence: smallest dip depth / peak height in T that counts as a resonance.
+        force: line-source amplitude.
+        check_W: frequencies for ``--check-pml`` (empty: the paper's targets).
+    """
+
+    polarization: str = "sh"
+    W_min: float = 0.60
+    W_max: float = 0.65
+    n_points: int = 26
+    max_solves: int = 120
+    min_fwhm_samples: int = 5
+    max_q: float = 1e6
+    prominence: float = 0.05
+    force: float = 1.0
+    check_W: tuple[float, ...] = ()
+
+    def __post_init__(self):
+        object.__setattr__(self, "check_W", tuple(self.check_W))
+        _check("Sweep", "polarization", self.polarization, self.polarization in _POLARIZATIONS,
+               f"choose from {', '.join(_POLARIZATIONS)}")
+        for name in ("W_min", "W_max", "max_q", "force"):
+            _check("Sweep", name, getattr(self, name),
+                   _finite(getattr(self, name)) and getattr(self, name) > 0,
+                   "frequencies and amplitudes must lie in (0, inf)")
+        _check("Sweep", "W_max", self.W_max, self.W_max > self.W_min,
+               f"the range is empty: W_max must exceed W_min = {self.W_min}")
+        _whole_cells("Sweep", "n_points", self.n_points, minimum=2)
+        _whole_cells("Sweep", "max_solves", self.max_solves, minimum=self.n_points)
+        _whole_cells("Sweep", "min_fwhm_samples", self.min_fwhm_samples, minimum=1)
+        _check("Sweep", "prominence", self.prominence,
+               _finite(self.prominence) and 0 < self.prominence < 1, "must lie in (0, 1)")
+        _check("Sweep", "check_W", self.check_W,
+               all(_finite(w) and w > 0 for w in self.check_W), "frequencies must be > 0")
 
 
 # --------------------------------------------------------------------------- device

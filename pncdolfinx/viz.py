@@ -11,7 +11,7 @@ import numpy as np
 
 from pncdolfinx.geometry.layouts import Layout
 
-__all__ = ["plot_bands", "plot_design", "plot_mesh", "read_msh_triangles"]
+__all__ = ["plot_bands", "plot_design", "plot_mesh", "plot_spectrum", "read_msh_triangles"]
 
 _GROUP_COLOURS = {
     "solid": "#b9c6d6",
@@ -224,6 +224,57 @@ def plot_bands(data: dict, out: str | Path, *, title: str = "") -> Path:
         ax.set_xlabel("k_x a / π")
         ax.set_title("W1 waveguide: projected bands (grey), guided modes")
         ax.legend(fontsize=7, loc="lower right")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    out = Path(out)
+    fig.savefig(out, dpi=130)
+    plt.close(fig)
+    return out
+
+
+def plot_spectrum(data: dict, out: str | Path, *, title: str = "") -> Path:
+    """Transmission spectrum in the style of the paper's Fig. 3, from ``spectrum.json``.
+
+    T(W) (solid) and the paper's ratio Phi_out/Phi_in (dashed), every resonance marked and
+    annotated with W0, Q and its drop/raising efficiency; a zoom panel on the sharpest one.
+    """
+    plt = _pyplot()
+    W, T, ratio = (np.asarray(data[k], dtype=float) for k in ("W", "T", "ratio"))
+    res = data.get("resonances", [])
+    fig, axes = plt.subplots(1, 2 if res else 1, figsize=(12 if res else 7, 4.5),
+                             squeeze=False)
+    ax = axes[0, 0]
+    if np.isfinite(T).any():
+        ax.plot(W, T, "-", color="k", lw=1.2, label="T = Φout / Φout(reference)")
+    ax.plot(W, ratio, "--", color="#1f77b4", lw=1.0, label="Φout / Φin")
+    ax.plot(W, T if np.isfinite(T).any() else ratio, ".", color="k", ms=3)
+    for r in res:
+        kind = "drop" if r["kind"] == "dip" else "raise"
+        ax.annotate(f"W0 = {r['W0']:.7f}\nQ = {r['Q']:.4g}\n"
+                    f"{kind} eff. {100 * r['efficiency']:.1f}%",
+                    (r["W0"], r["T0"]), textcoords="offset points", xytext=(8, 8), fontsize=8,
+                    arrowprops={"arrowstyle": "->", "lw": 0.6})
+    ax.set_xlabel("W = f a / c_t")
+    ax.set_ylabel("normalized transmission")
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower left")
+    ax.set_title(f"{data.get('polarization', '')} transmission")
+    if res:
+        r = min(res, key=lambda x: x["fwhm"] if x["fwhm"] > 0 else np.inf)
+        half = 4 * max(r["fwhm"], 1e-12)
+        sel = (W > r["W0"] - half) & (W < r["W0"] + half)
+        ax2 = axes[0, 1]
+        curve = T if np.isfinite(T).any() else ratio
+        ax2.plot((W[sel] - r["W0"]) / r["W0"] * 1e6, curve[sel], "o-", ms=3, color="k")
+        ax2.axvspan((r["W_left"] - r["W0"]) / r["W0"] * 1e6,
+                    (r["W_right"] - r["W0"]) / r["W0"] * 1e6, color="#ffd27f", alpha=0.5,
+                    label=f"FWHM, {r['samples_in_fwhm']} samples")
+        ax2.set_xlabel(f"(W - W0) / W0 × 1e6, W0 = {r['W0']:.7f}")
+        ax2.set_title(f"sharpest resonance: Q = {r['Q']:.4g}")
+        ax2.grid(alpha=0.3)
+        ax2.legend(fontsize=8)
     if title:
         fig.suptitle(title)
     fig.tight_layout()

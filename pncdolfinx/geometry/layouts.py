@@ -38,11 +38,14 @@ __all__ = [
     "Rect",
     "Segment",
     "drop_filter",
+    "homogeneous_strip",
     "unit_cell",
     "waveguide_supercell",
 ]
 
 _TOL = 1e-9
+#: Sides of the model box; their facets are the groups ``outer_<side>``.
+OUTER_SIDES = ("left", "right", "bottom", "top")
 
 
 class GeometryError(ParameterError):
@@ -268,7 +271,7 @@ class Layout:
         names = [name for name, _ in self.lines] + ["holes"]
         if self.cavities:
             names += ["pixels", "cavity_boundary"]
-        names += ["outer"]
+        names += [f"outer_{side}" for side in OUTER_SIDES]
         return names
 
     def region_of(self, x: float, y: float) -> str:
@@ -402,6 +405,7 @@ def drop_filter(
     ports: Ports | None = None,
     pml=None,
     repair: bool = False,
+    with_cavity: bool = True,
 ) -> Layout:
     """The waveguide-cavity drop filter of the paper's Fig. 1.
 
@@ -418,6 +422,8 @@ def drop_filter(
         ports: source, Gamma lines and Sigma_out.
         pml: absorbing layer thicknesses (in cells).
         repair: remove solid islands of the cavity design instead of raising.
+        with_cavity: ``False`` gives the straight waveguide with a normal lattice cell in
+            place of the cavity: the reference model of the transmission T.
 
     Returns:
         The layout.
@@ -439,6 +445,10 @@ def drop_filter(
     if not 0 <= column < n_cols:
         raise GeometryError(f"drop filter: Cavity.column = {column} must lie in [0, {n_cols - 1}]")
     x_out = n_cols - ports.gamma_out_x
+    for name in ("source_x", "gamma_in_x"):
+        if not 0 < getattr(ports, name) < n_cols:
+            raise GeometryError(f"drop filter: Ports.{name} = {getattr(ports, name)} puts the "
+                                f"line outside the strip of the crystal (0 < x < {n_cols})")
     if not ports.gamma_in_x < x_out:
         raise GeometryError(
             f"drop filter: Gamma_in (x = {ports.gamma_in_x}) must lie left of Gamma_out "
@@ -450,10 +460,13 @@ def drop_filter(
     below, above, strips = _w1_section(-left, left + n_cols + right, w,
                                        n_rows + bottom, n_rows + top, lattice.r_over_a)
     # The cavity replaces cell (column, H) of the upper half-crystal (row 0 touches the strip).
-    design = check_connected(cav.pixels, repair=repair)
-    i, j = column + left, int(cav.H)
-    cell = above.cell(i, j)
-    above = above.without(i, j)
+    cavities = ()
+    if with_cavity:
+        design = check_connected(cav.pixels, repair=repair)
+        i, j = column + left, int(cav.H)
+        cell = above.cell(i, j)
+        above = above.without(i, j)
+        cavities = (CavityCell("cavity", cell.x0, cell.y0, design),)
     interior = Rect(0.0, -0.5 * w - n_rows, float(n_cols), 0.5 * w + n_rows)
     box = Rect(-left, below.y0, n_cols + right, above.y0 + above.ny)
     sigma = Rect(n_cols - ports.sigma_length, -0.5 * w, float(n_cols), 0.5 * w)
@@ -461,8 +474,28 @@ def drop_filter(
                   (("source", ports.source_x), ("gamma_in", ports.gamma_in_x),
                    ("gamma_out", x_out)))
     return Layout(
-        "drop_filter", box, interior, (below, above), strips,
-        cavities=(CavityCell("cavity", cell.x0, cell.y0, design),),
-        monitors=(("sigma_out", sigma),),
-        lines=lines,
+        "drop_filter" if with_cavity else "straight_waveguide", box, interior, (below, above),
+        strips, cavities=cavities, monitors=(("sigma_out", sigma),), lines=lines,
     )
+
+
+def homogeneous_strip(length: float = 8.0, height: float = 1.0, *, pml: int = 4,
+                      source_x: float = 2.0, gamma_in_x: float = 3.0,
+                      gamma_out_x: float = 6.0, sigma_length: float = 1.0,
+                      gamma_back_x: float = 1.0) -> Layout:
+    """A solid strip without holes, PMLs at both ends: a verification device.
+
+    The strip spans 0 <= x <= ``length`` and |y| <= ``height``/2 between PMLs of ``pml``
+    cells; source and flux lines run across the whole height (``gamma_back`` lies left of
+    the source, to measure the backward wave); Sigma_out ends at the right end of the
+    physical region.
+    """
+    h = 0.5 * height
+    box = Rect(-pml, -h, length + pml, h)
+    interior = Rect(0.0, -h, length, h)
+    lines = tuple((name, Segment(x, -h, x, h)) for name, x in
+                  (("source", source_x), ("gamma_in", gamma_in_x), ("gamma_out", gamma_out_x),
+                   ("gamma_back", gamma_back_x)))
+    sigma = Rect(length - sigma_length, -h, length, h)
+    return Layout("strip", box, interior, (), (interior,), monitors=(("sigma_out", sigma),),
+                  lines=lines)

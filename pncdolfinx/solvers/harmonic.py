@@ -1,0 +1,258 @@
+"""Time-harmonic SH and plane-strain solves with PML, MUMPS LU through PETSc.
+
+The PML stretch is frequency-scaled (see :mod:`pncdolfinx.physics`), so the stiffness K and
+mass M are assembled once per mesh and every frequency costs one LU factorization of
+A(omega) = K - omega^2 M (the symbolic analysis of MUMPS is reused across frequencies). The
+source is a line load on the facet group ``source``: a force along z for SH, along x for the
+in-plane (P) problem. Everything is non-dimensional (a = 1, mu = 1, rho = 1, c_t = 1);
+``omega`` below is omega_hat = omega a / c_t.
+
+Energy quantities (time averages, e^{+i omega t}):
+
+- line flux through a facet group, normal +x: Phi = int <P_x> dGamma;
+- area-averaged flux over a cell group (the paper's E(omega), Eq. 5);
+- source power (omega/2) Im int f . conj(u);
+- power absorbed in the PML, (omega/2) Im a_PML(u, u), which equals the source power for
+  any discrete solution (a consistency check of the forms and the solve).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pncdolfinx import _stack  # noqa: F401  (must precede dolfinx/petsc4py)
+
+# isort: split
+
+import dolfinx
+import dolfinx.fem.petsc
+import ufl
+from petsc4py import PETSc
+
+from pncdolfinx.params import PML, ParameterError
+from pncdolfinx.physics.elastic import inplane_forms, poynting_x, sh_forms
+from pncdolfinx.physics.pml import stretch
+
+__all__ = ["BOUNDARY_KINDS", "POLARIZATIONS", "Factorization", "HarmonicProblem"]
+
+POLARIZATIONS = ("sh", "inplane")
+#: Boundary conditions by facet group: clamped (u = 0), free (traction-free), roller_x
+#: (u_x = 0, in-plane only), roller_y (u_y = 0, in-plane only).
+BOUNDARY_KINDS = ("clamped", "free", "roller_x", "roller_y")
+
+
+class Factorization:
+    """An LU factorization of A(omega) (MUMPS), reusable for many right-hand sides."""
+
+    def __init__(self, A, comm, *, prefix: str = "pnc_harmonic_"):
+        self.A = A
+        self.ksp = PETSc.KSP().create(comm)
+        self.ksp.setOptionsPrefix(prefix)
+        self.ksp.setOperators(A)
+        self.ksp.setType(PETSc.KSP.Type.PREONLY)
+        pc = self.ksp.getPC()
+        pc.setType(PETSc.PC.Type.LU)
+        pc.setFactorSolverType("mumps")
+        self.ksp.setFromOptions()
+
+    def refactor(self) -> None:
+        """Factor again after the values of A changed (same pattern: symbolic reused)."""
+        self.ksp.setOperators(self.A)
+        self.ksp.setUp()
+
+    def solve(self, b, x) -> None:
+        """Solve A x = b (PETSc vectors); raises when MUMPS fails."""
+        self.ksp.solve(b, x)
+        reason = self.ksp.getConvergedReason()
+        if reason < 0:
+            raise RuntimeError(f"the LU solve failed (PETSc reason {reason}); the operator may "
+                               "be singular at this frequency")
+
+    def solve_transpose(self, b, x) -> None:
+        """Solve A^T x = b (for adjoints; A is complex-symmetric, so A^T = A)."""
+        self.ksp.solveTranspose(b, x)
+
+
+@dataclass
+class _Bc:
+    kind: str
+    group: str
+
+
+class HarmonicProblem:
+    """Harmonic response of a meshed device to the line source.
+
+    Args:
+        dm: the :class:`~pncdolfinx.meshing.DeviceMesh`.
+        polarization: ``"sh"`` or ``"inplane"``.
+        lam_hat: lambda / mu.
+        pml: stretch strength and profile (thicknesses come from the layout).
+        degree: Lagrange degree.
+        boundary: facet group -> condition (see :data:`BOUNDARY_KINDS`); default: the four
+            outer sides clamped behind the PML.
+        force: line-load amplitude per unit length.
+    """
+
+    def __init__(self, dm, *, polarization: str, lam_hat: float, pml: PML | None = None,
+                 degree: int = 2, boundary: dict[str, str] | None = None, force: float = 1.0):
+        if polarization not in POLARIZATIONS:
+            raise ParameterError(f"polarization {polarization!r} must be one of {POLARIZATIONS}")
+        pml = pml or PML()
+        self.dm, self.mesh, self.comm = dm, dm.mesh, dm.mesh.comm
+        self.polarization, self.lam = polarization, float(lam_hat)
+        self.pml = pml
+        layout = dm.layout
+        self._check_pml(layout, dm.resolution)
+        shape = () if polarization == "sh" else (2,)
+        self.V = dolfinx.fem.functionspace(self.mesh, ("Lagrange", degree, shape))
+        u, v = ufl.TrialFunction(self.V), ufl.TestFunction(self.V)
+        self.sx, self.sy = stretch(self.mesh, layout.interior, layout.pml_thickness,
+                                   alpha=pml.alpha, order=pml.order)
+        dx = dm.measure("dx")
+        if polarization == "sh":
+            k, m = sh_forms(u, v, self.sx, self.sy, dx)
+        else:
+            k, m = inplane_forms(u, v, self.lam, self.sx, self.sy, dx)
+        self._k_form, self._m_form = k, m
+        self.bcs = self._boundary_conditions(boundary or {"outer": "clamped"})
+        self.K = dolfinx.fem.petsc.assemble_matrix(dolfinx.fem.form(k), bcs=self.bcs)
+        self.K.assemble()
+        self.M = dolfinx.fem.petsc.assemble_matrix(dolfinx.fem.form(m), bcs=self.bcs, diag=0.0)
+        self.M.assemble()
+        self.b = self._load(force)
+        self._A = None
+        self._lu: Factorization | None = None
+
+    # ------------------------------------------------------------------ set-up
+    def _check_pml(self, layout, resolution) -> None:
+        h = resolution.h_bulk
+        for side, t in zip(("left", "right", "bottom", "top"), layout.pml_thickness,
+                           strict=True):
+            if 0 < t < h:
+                raise ParameterError(f"PML.{side} = {t:g} a is thinner than one element "
+                                     f"(h_bulk = {h:g} a): it cannot absorb anything")
+
+    def _boundary_conditions(self, boundary: dict[str, str]):
+        fdim = self.mesh.topology.dim - 1
+        self.mesh.topology.create_connectivity(fdim, fdim + 1)
+        bcs = []
+        zero = np.zeros((), dtype=PETSc.ScalarType)
+        for group, kind in boundary.items():
+            if kind not in BOUNDARY_KINDS:
+                raise ParameterError(f"boundary condition {kind!r} on {group!r} must be one of "
+                                     f"{BOUNDARY_KINDS}")
+            if kind == "free":
+                continue
+            facets = self.dm.facets(group)
+            if kind == "clamped":
+                if self.polarization == "sh":
+                    dofs = dolfinx.fem.locate_dofs_topological(self.V, fdim, facets)
+                    bcs.append(dolfinx.fem.dirichletbc(zero, dofs, self.V))
+                else:
+                    dofs = dolfinx.fem.locate_dofs_topological(self.V, fdim, facets)
+                    bcs.append(dolfinx.fem.dirichletbc(np.zeros(2, dtype=PETSc.ScalarType),
+                                                       dofs, self.V))
+            else:
+                if self.polarization == "sh":
+                    raise ParameterError(f"{kind} on {group!r} needs the in-plane problem")
+                comp = 0 if kind == "roller_x" else 1
+                Vc = self.V.sub(comp)
+                dofs = dolfinx.fem.locate_dofs_topological(Vc, fdim, facets)
+                bcs.append(dolfinx.fem.dirichletbc(zero, dofs, Vc))
+        return bcs
+
+    def _load(self, force: float):
+        v = ufl.TestFunction(self.V)
+        dS = self.dm.measure("dS")(self.dm.facet_groups["source"])
+        ds = self.dm.measure("ds")(self.dm.facet_groups["source"])
+        f = self.force_density(force)
+        form = ufl.inner(f, ufl.avg(v)) * dS + ufl.inner(f, v) * ds
+        b = dolfinx.fem.petsc.assemble_vector(dolfinx.fem.form(form))
+        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        dolfinx.fem.petsc.set_bc(b, self.bcs)
+        total = self.comm.allreduce(len(self.dm.facets("source")))
+        if total == 0:
+            raise ParameterError("the layout has no 'source' facets: no line source to drive")
+        return b
+
+    def force_density(self, force: float = 1.0):
+        """The line load as a UFL constant: along z (SH) or along x (in-plane)."""
+        if self.polarization == "sh":
+            return dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(force))
+        return dolfinx.fem.Constant(self.mesh, np.array([force, 0.0], dtype=PETSc.ScalarType))
+
+    # ------------------------------------------------------------------ solves
+    def _check_omega(self, omega: float) -> float:
+        if not (np.isfinite(omega) and omega > 0):
+            raise ParameterError(f"frequency omega = {omega!r} must lie in (0, inf)")
+        return float(omega)
+
+    def operator(self, omega: float):
+        """A(omega) = K - omega^2 M (a new PETSc matrix)."""
+        omega = self._check_omega(omega)
+        A = self.K.copy()
+        A.axpy(-(omega**2), self.M, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+        return A
+
+    def factor(self, omega: float) -> Factorization:
+        """An independent factorization of A(omega) (e.g. for adjoint solves)."""
+        lu = Factorization(self.operator(omega), self.comm)
+        lu.refactor()
+        return lu
+
+    def solve(self, omega: float, rhs=None) -> dolfinx.fem.Function:
+        """Displacement field at ``omega`` (one factorization, reused sweep to sweep)."""
+        omega = self._check_omega(omega)
+        if self._A is None:
+            self._A = self.operator(omega)
+            self._lu = Factorization(self._A, self.comm)
+        else:
+            self.K.copy(self._A, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+            self._A.axpy(-(omega**2), self.M,
+                         structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+        self._lu.refactor()
+        u = dolfinx.fem.Function(self.V, name="u")
+        self._lu.solve(self.b if rhs is None else rhs, u.x.petsc_vec)
+        u.x.scatter_forward()
+        return u
+
+    # ------------------------------------------------------------------ energy
+    def _scalar(self, form) -> complex:
+        local = dolfinx.fem.assemble_scalar(dolfinx.fem.form(form))
+        return complex(self.comm.allreduce(local))
+
+    def line_flux(self, u, omega: float, group: str) -> float:
+        """Time-averaged power through a facet group, normal +x (positive: to the right)."""
+        tag = self.dm.facet_groups[group]
+        p = poynting_x(u, omega, self.polarization, self.lam)
+        form = ufl.avg(p) * self.dm.measure("dS")(tag) + p * self.dm.measure("ds")(tag)
+        return self._scalar(form).real
+
+    def area_flux(self, u, omega: float, group: str = "sigma_out") -> float:
+        """Area average of <P_x> over a cell group: the paper's objective E(omega)."""
+        tag = self.dm.cell_groups[group]
+        dx = self.dm.measure("dx")(tag)
+        one = dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(1.0))
+        area = self._scalar(one * dx).real
+        return self._scalar(poynting_x(u, omega, self.polarization, self.lam) * dx).real / area
+
+    def source_power(self, u, omega: float, force: float = 1.0) -> float:
+        """Time-averaged power injected by the line load: (omega/2) Im int f . conj(u)."""
+        tag = self.dm.facet_groups["source"]
+        f = self.force_density(force)
+        w = ufl.inner(f, u)  # f . conj(u)
+        form = ufl.avg(w) * self.dm.measure("dS")(tag) + w * self.dm.measure("ds")(tag)
+        return 0.5 * omega * self._scalar(form).imag
+
+    def pml_absorption(self, u, omega: float) -> float:
+        """Power absorbed in the PML: (omega/2) Im a_PML(u, u)."""
+        names = [n for n in self.dm.cell_groups if n.startswith("pml_")]
+        tags = tuple(self.dm.cell_groups[n] for n in names)
+        dx = self.dm.measure("dx")(tags)
+        if self.polarization == "sh":
+            k, m = sh_forms(u, u, self.sx, self.sy, dx)
+        else:
+            k, m = inplane_forms(u, u, self.lam, self.sx, self.sy, dx)
+        return 0.5 * omega * self._scalar(k - omega**2 * m).imag
