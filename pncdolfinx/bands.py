@@ -26,6 +26,7 @@ import numpy as np
 
 from pncdolfinx.analysis.dispersion import branch_crossings
 from pncdolfinx.analysis.gaps import Gap, find_gaps, gaps_violated
+from pncdolfinx.analysis.symmetry import MIRRORS, mirror_overlap
 from pncdolfinx.geometry.layouts import unit_cell, waveguide_supercell
 from pncdolfinx.params import (
     W_DEFINITION,
@@ -187,21 +188,10 @@ def mirror_parity(u, points: np.ndarray, polarization: str) -> float:
 
     Args:
         u: the mode (a DOLFINx Function).
-        points: (n, 2) sample points, symmetric about y = 0 as a set is not required: each
-            point is paired with its own mirror image.
+        points: (n, 2) sample points; each is paired with its own mirror image.
         polarization: ``"sh"`` (u_z) or ``"inplane"`` ((u_x, u_y) -> (u_x, -u_y)).
     """
-    from pncdolfinx.solvers.sampling import sample
-
-    mirrored = points * np.array([1.0, -1.0])
-    v, found = sample(u, points)
-    vm, found_m = sample(u, mirrored)
-    ok = found & found_m
-    if polarization == "inplane":
-        vm = vm * np.array([1.0, -1.0])
-    num = np.sum(np.conj(v[ok]) * vm[ok])
-    den = np.sum(np.abs(v[ok]) ** 2)
-    return float(np.real(num / den)) if den > 0 else 0.0
+    return mirror_overlap(u, points, MIRRORS["mirror_y"], polarization)
 
 
 def _sample_grid(layout, n: int = 24) -> np.ndarray:

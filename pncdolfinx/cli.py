@@ -5,6 +5,8 @@
     pnc mesh CONFIG [-o OUTDIR]      # mesh a device: .msh, XDMF, PNG picture, JSON summary
     pnc bands CONFIG [-o OUTDIR]     # Bloch bands, gaps, waveguide dispersion: JSON + PNG
     pnc spectrum CONFIG [--check-pml] # transmission spectrum, resonances; PML reflection
+    pnc mode CONFIG                  # complex-frequency cavity modes, Q, mode pictures
+    pnc plot RESULT_DIR              # regenerate all pictures from saved results
 
 Every command reads a TOML config (see :mod:`pncdolfinx.config`) and writes its results
 under an output folder (default ``results/<config name>/``). Only rank 0 prints and writes
@@ -136,18 +138,96 @@ def cmd_spectrum(args) -> int:
         return 0
     _say(comm, f"spectrum of {cfg.device}, {sweep.polarization}, W in "
                f"[{sweep.W_min}, {sweep.W_max}], at most {sweep.max_solves} frequencies")
-    spec = compute_spectrum(cfg, sweep, comm=comm, cache=args.cache, outdir=out, progress=say)
+    from pncdolfinx.spectrum import DeviceModel
+
+    model = DeviceModel(cfg, sweep.polarization, comm=comm, cache=args.cache, force=sweep.force)
+    spec = compute_spectrum(cfg, sweep, comm=comm, cache=args.cache, outdir=out, progress=say,
+                            model=model)
     if comm.rank == 0:
         spec.save(out / "spectrum.json")
         from pncdolfinx.viz import plot_spectrum
 
         plot_spectrum(spec.to_dict(), out / "spectrum.png", title=Path(args.config).name)
-    for r in spec.resonances:
+    if not args.no_field:
+        from pncdolfinx.params import omega_hat_from_W
+        from pncdolfinx.resonance import save_field
+
+        dips = [r for r in spec.resonances]
+        W = min(dips, key=lambda r: r.T0).W0 if dips else 0.5 * (sweep.W_min + sweep.W_max)
+        u = model.device.solve(float(omega_hat_from_W(W)))
+        save_field(u, model.mesh.layout, out, "field", comm=comm,
+                   title=f"{sweep.polarization} |u| at W = {W:.7f}")
+        _say(comm, f"  field at W = {W:.7f}: {out}/field.png, field.npz, field.xdmf")
+    for r, est in zip(spec.resonances, spec.q_estimates, strict=True):
         _say(comm, f"  {r.kind} at W0 = {r.W0:.7f}: Q = {r.Q:.4g} (FWHM {r.fwhm:.3g}, "
                    f"{r.samples_in_fwhm} samples), efficiency {100 * r.efficiency:.1f}%")
+        for how in ("fano", "rational", "intensity", "eigen"):
+            if "Q" in est.get(how, {}):
+                _say(comm, f"      Q ({how:9s}) = {est[how]['Q']:.5g} at W0 = "
+                           f"{est[how]['W0']:.7f}")
     _say(comm, f"  {len(spec.W)} frequencies, {spec.dofs} dofs, "
                f"{spec.seconds_per_frequency:.1f} s each; wrote {out}/spectrum.json, "
                f"spectrum.png in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def cmd_mode(args) -> int:
+    """Complex-frequency cavity modes near a target frequency."""
+    from pncdolfinx.config import load_config, load_study
+    from pncdolfinx.resonance import find_modes, write_mode_result
+
+    comm = _comm()
+    cfg = load_config(args.config)
+    search = load_study(args.config, "mode")
+    out = _outdir(args, comm)
+    t0 = time.perf_counter()
+    _say(comm, f"modes of the {search.model} ({search.polarization}) near W = "
+               f"{search.W_target}")
+    result = find_modes(cfg, search, comm=comm, cache=args.cache)
+    for m in result.modes:
+        _say(comm, f"  W = {m.W.real:.7f} {m.W.imag:+.3e}i   Q = {m.Q:10.4g}   "
+                   f"cavity energy {100 * m.fraction:5.1f}%")
+    chars = ", ".join(f"{k} {v:+.4f}" for k, v in result.characters.items())
+    _say(comm, f"  best mode symmetry (overlap with mirror images): {chars}")
+    write_mode_result(result, out, comm=comm)
+    _say(comm, f"  wrote {out}/mode.json, mode_field.png/.npz/.xdmf in "
+               f"{time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def cmd_plot(args) -> int:
+    """Regenerate every picture of a result folder from its saved files (no solving)."""
+    import numpy as np
+
+    from pncdolfinx import viz
+
+    folder = Path(args.folder)
+    if not folder.is_dir():
+        raise ParameterError(f"result folder {folder} does not exist")
+    made = []
+    if (folder / "mesh.json").exists() and (folder / "mesh.msh").exists():
+        from pncdolfinx.geometry.layouts import layout_from_key
+
+        summary = json.loads((folder / "mesh.json").read_text())
+        layout = layout_from_key(summary["layout_key"])
+        made.append(viz.plot_mesh(folder / "mesh.msh", layout, folder / "mesh.png"))
+    if (folder / "bands.json").exists():
+        made.append(viz.plot_bands(json.loads((folder / "bands.json").read_text()),
+                                   folder / "bands.png"))
+    if (folder / "spectrum.json").exists():
+        made.append(viz.plot_spectrum(json.loads((folder / "spectrum.json").read_text()),
+                                      folder / "spectrum.png"))
+    for stem in ("field", "mode_field"):
+        if (folder / f"{stem}.npz").exists():
+            d = np.load(folder / f"{stem}.npz")
+            zoom = tuple(d["zoom"]) if d["zoom"].size else None
+            made.append(viz.plot_field(d, folder / f"{stem}.png", title=str(d["title"]),
+                                       zoom=zoom, outlines=[tuple(r) for r in d["outlines"]]))
+    if not made:
+        raise ParameterError(f"{folder} holds no saved results (mesh.json, bands.json, "
+                             "spectrum.json, field.npz, mode_field.npz)")
+    for p in made:
+        print(f"  wrote {p}")
     return 0
 
 
@@ -184,7 +264,16 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--cache", help="mesh cache folder")
     s.add_argument("--check-pml", action="store_true",
                    help="measure the PML reflection of the straight guide instead")
+    s.add_argument("--no-field", action="store_true", help="skip the field picture")
     s.set_defaults(func=cmd_spectrum)
+    md = sub.add_parser("mode", help="complex-frequency cavity modes, Q and mode pictures")
+    md.add_argument("config", help="TOML config file (device tables and [mode])")
+    md.add_argument("-o", "--output", help="output folder (default results/<config name>)")
+    md.add_argument("--cache", help="mesh cache folder")
+    md.set_defaults(func=cmd_mode)
+    pl = sub.add_parser("plot", help="regenerate the pictures of a result folder")
+    pl.add_argument("folder", help="a folder written by pnc mesh/bands/spectrum/mode")
+    pl.set_defaults(func=cmd_plot)
     return p
 
 
@@ -192,10 +281,11 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``pnc`` console script."""
     args = _parser().parse_args(argv)
     from pncdolfinx.meshing import MeshingError
+    from pncdolfinx.solvers.modes import ModeNotFoundError
 
     try:
         return args.func(args)
-    except (ParameterError, MeshingError) as e:  # bad input: one clear line, no traceback
+    except (ParameterError, MeshingError, ModeNotFoundError) as e:  # one clear line
         print(f"pnc {args.command}: error: {e}", file=sys.stderr, flush=True)
         return 2
 

@@ -52,6 +52,7 @@ from pncdolfinx.params import (
     DeviceConfig,
     Lattice,
     Material,
+    ModeSearch,
     ParameterError,
     Ports,
     Resolution,
@@ -72,7 +73,7 @@ SECTIONS = {
     "resolution": Resolution,
 }
 #: Tables of what a command computes (not part of the device).
-STUDIES = {"bands": Bands, "spectrum": Sweep}
+STUDIES = {"bands": Bands, "spectrum": Sweep, "mode": ModeSearch}
 _TOP_KEYS = ("device",)
 
 

@@ -474,6 +474,7 @@ class DeviceMesh:
             "mesh_seconds": self.info.get("seconds"),
             "cached": self.info.get("cached"),
             "msh": str(self.path),
+            "layout_key": self.layout.key(),
         }
 
 

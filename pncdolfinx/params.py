@@ -23,6 +23,7 @@ __all__ = [
     "DeviceConfig",
     "Lattice",
     "Material",
+    "ModeSearch",
     "ParameterError",
     "Ports",
     "Resolution",
@@ -424,6 +425,7 @@ class Sweep:
         prominence: smallest dip depth / peak height in T that counts as a resonance.
         force: line-source amplitude.
         check_W: frequencies for ``--check-pml`` (empty: the paper's targets).
+        eigen: also compute the complex eigenfrequency (and its Q) of every resonance.
     """
 
     polarization: str = "sh"
@@ -436,6 +438,7 @@ class Sweep:
     prominence: float = 0.05
     force: float = 1.0
     check_W: tuple[float, ...] = ()
+    eigen: bool = True
 
     def __post_init__(self):
         object.__setattr__(self, "check_W", tuple(self.check_W))
@@ -454,6 +457,40 @@ class Sweep:
                _finite(self.prominence) and 0 < self.prominence < 1, "must lie in (0, 1)")
         _check("Sweep", "check_W", self.check_W,
                all(_finite(w) and w > 0 for w in self.check_W), "frequencies must be > 0")
+
+
+# --------------------------------------------------------------------------- modes
+@dataclass(frozen=True)
+class ModeSearch:
+    """What ``pnc mode`` looks for.
+
+    Args:
+        polarization: ``"sh"`` or ``"inplane"``.
+        W_target: normalized frequency to search around (must lie in a band gap).
+        nev: eigenpairs computed around the target.
+        model: ``"device"`` (the configured device) or ``"crystal"`` (the cavity in the
+            bulk crystal, centred, with PML all round: the cavity's own modes).
+        n_cells: rings of lattice cells around the cavity for ``model = "crystal"``.
+        pml_cells: PML thickness (cells) for ``model = "crystal"``.
+    """
+
+    polarization: str = "sh"
+    W_target: float = 0.5958
+    nev: int = 6
+    model: str = "device"
+    n_cells: int = 3
+    pml_cells: int = 2
+
+    def __post_init__(self):
+        _check("ModeSearch", "polarization", self.polarization,
+               self.polarization in _POLARIZATIONS, f"choose from {', '.join(_POLARIZATIONS)}")
+        _check("ModeSearch", "W_target", self.W_target,
+               _finite(self.W_target) and self.W_target > 0, "must lie in (0, inf)")
+        _whole_cells("ModeSearch", "nev", self.nev, minimum=1)
+        _check("ModeSearch", "model", self.model, self.model in ("device", "crystal"),
+               "choose 'device' or 'crystal'")
+        _whole_cells("ModeSearch", "n_cells", self.n_cells, minimum=1)
+        _whole_cells("ModeSearch", "pml_cells", self.pml_cells, minimum=1)
 
 
 # --------------------------------------------------------------------------- device

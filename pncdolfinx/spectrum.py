@@ -25,9 +25,8 @@ from pncdolfinx.analysis.spectra import Resonance, find_resonances, refinement_p
 from pncdolfinx.geometry.layouts import drop_filter
 from pncdolfinx.params import DeviceConfig, Sweep, omega_hat_from_W
 
-__all__ = ["DeviceModel", "PMLCheck", "Spectrum", "check_pml", "compute_spectrum"]
-
-_QUANTITIES = ("phi_in", "phi_out", "E", "phi_out_ref", "phi_in_ref", "E_ref")
+__all__ = ["DeviceModel", "PMLCheck", "Spectrum", "check_pml", "compute_spectrum",
+           "eigen_estimates"]
 
 
 class DeviceModel:
@@ -69,20 +68,36 @@ class DeviceModel:
         return int(im.size_global * self.device.V.dofmap.index_map_bs)
 
     def evaluate(self, W: float) -> dict[str, float]:
-        """Fluxes of device (and reference) at normalized frequency W."""
+        """Fluxes, cavity energy and output amplitude of device (and reference) at W.
+
+        Returns a dict with ``phi_in``, ``phi_out`` (line fluxes), ``E`` (Sigma_out
+        average), ``cavity_energy`` (int |u|^2 over the cavity cell), ``u_out`` (complex
+        field at the centre of Gamma_out, as ``u_out_re``/``u_out_im``) and the same
+        with suffix ``_ref`` for the reference model.
+        """
         om = float(omega_hat_from_W(W))
         out = {"W": float(W)}
         u = self.device.solve(om)
-        out["phi_in"] = self.device.line_flux(u, om, "gamma_in")
-        out["phi_out"] = self.device.line_flux(u, om, "gamma_out")
-        out["E"] = self.device.area_flux(u, om, "sigma_out")
+        out.update(self._measure(self.device, u, om, ""))
         if self.reference is not None:
             ur = self.reference.solve(om)
-            out["phi_in_ref"] = self.reference.line_flux(ur, om, "gamma_in")
-            out["phi_out_ref"] = self.reference.line_flux(ur, om, "gamma_out")
-            out["E_ref"] = self.reference.area_flux(ur, om, "sigma_out")
+            out.update(self._measure(self.reference, ur, om, "_ref"))
+            self.last_reference_field = ur
         self.last_field = u
         return out
+
+    def _measure(self, hp, u, om: float, suffix: str) -> dict[str, float]:
+        from pncdolfinx.solvers.sampling import sample
+
+        seg = dict(hp.dm.layout.lines)["gamma_out"]
+        val = sample(u, np.array([[0.5 * (seg.x0 + seg.x1), 0.5 * (seg.y0 + seg.y1)]]))[0]
+        out = {"phi_in": hp.line_flux(u, om, "gamma_in"),
+               "phi_out": hp.line_flux(u, om, "gamma_out"),
+               "E": hp.area_flux(u, om, "sigma_out"),
+               "u_out_re": float(val[0, 0].real), "u_out_im": float(val[0, 0].imag)}
+        if "cavity" in hp.dm.cell_groups:
+            out["cavity_energy"] = hp.cell_energy(u, "cavity")
+        return {k + suffix: v for k, v in out.items()}
 
 
 @dataclass
@@ -98,12 +113,17 @@ class Spectrum:
     resonances: list[Resonance] = field(default_factory=list)
     dofs: int = 0
     seconds_per_frequency: float = 0.0
+    intensity: np.ndarray | None = None
+    q_estimates: list[dict] = field(default_factory=list)
 
     def to_dict(self) -> dict:
         """JSON-ready dict (the layout of ``spectrum.json``)."""
         return {"polarization": self.polarization, "W": self.W.tolist(), "T": self.T.tolist(),
                 "ratio": self.ratio.tolist(), "E": self.E.tolist(), "points": self.points,
                 "resonances": [r.to_dict() for r in self.resonances], "dofs": self.dofs,
+                "cavity_intensity": (self.intensity.tolist() if self.intensity is not None
+                                     else None),
+                "q_estimates": self.q_estimates,
                 "seconds_per_frequency": self.seconds_per_frequency,
                 "definitions": {"T": "Phi_out(device) / Phi_out(reference lattice cell)",
                                 "ratio": "Phi_out / Phi_in (the paper's in-run ratio)",
@@ -128,7 +148,64 @@ def _assemble(points: list[dict], polarization: str, sweep: Sweep, dofs: int,
     E = np.array([p["E"] for p in pts])
     curve = T if np.isfinite(T).all() else ratio
     res = find_resonances(W, curve, prominence=sweep.prominence)
-    return Spectrum(polarization, W, T, ratio, E, pts, res, dofs, seconds)
+    intensity = None
+    if pts and "cavity_energy" in pts[0]:
+        intensity = np.array([p["cavity_energy"] for p in pts])
+    spec = Spectrum(polarization, W, T, ratio, E, pts, res, dofs, seconds, intensity)
+    spec.q_estimates = [_spectral_estimates(spec, r, curve) for r in res]
+    return spec
+
+
+def _spectral_estimates(spec: Spectrum, r: Resonance, curve: np.ndarray) -> dict:
+    """Q of one resonance three spectral ways: FWHM, Fano fit, rational (AAA) poles.
+
+    Plus the FWHM-based Q of the cavity intensity peak when the device has a cavity.
+    """
+    from pncdolfinx.analysis.fano import fit_fano
+    from pncdolfinx.analysis.rational import aaa, resonances_from_poles
+
+    out: dict = {"W0": r.W0, "fwhm": {"W0": r.W0, "Q": r.Q}}
+    width = max(r.fwhm, 1e-12)
+    win = (spec.W > r.W0 - 6 * width) & (spec.W < r.W0 + 6 * width)
+    if win.sum() >= 6:
+        try:
+            f = fit_fano(spec.W[win], curve[win], W0=r.W0, gamma=width)
+            out["fano"] = f.to_dict()
+        except (ValueError, RuntimeError) as e:
+            out["fano"] = {"error": str(e)}
+    pts = [p for p, w in zip(spec.points, win, strict=True) if w]
+    if len(pts) >= 4 and "u_out_re_ref" in pts[0]:
+        t = np.array([complex(p["u_out_re"], p["u_out_im"])
+                      / complex(p["u_out_re_ref"], p["u_out_im_ref"]) for p in pts])
+        Ws = np.array([p["W"] for p in pts])
+        approx = aaa(Ws, t, tol=1e-10, max_terms=min(12, len(Ws) - 1))
+        found = resonances_from_poles(approx.poles(), Ws.min(), Ws.max())
+        if found:
+            w0, q = min(found, key=lambda x: abs(x[0] - r.W0))
+            out["rational"] = {"W0": w0, "Q": q, "terms": len(approx.support)}
+    if spec.intensity is not None:
+        peaks = [x for x in find_resonances(spec.W, spec.intensity / spec.intensity.max(),
+                                            prominence=0.2) if x.kind == "peak"]
+        if peaks:
+            p = min(peaks, key=lambda x: abs(x.W0 - r.W0))
+            out["intensity"] = {"W0": p.W0, "Q": p.Q, "samples_in_fwhm": p.samples_in_fwhm}
+    return out
+
+
+def eigen_estimates(model: DeviceModel, spec: Spectrum, *, nev: int = 4) -> None:
+    """Add the complex-eigenfrequency Q of each resonance to ``spec.q_estimates``."""
+    from pncdolfinx.solvers.modes import ModeNotFoundError, complex_modes
+
+    for est, r in zip(spec.q_estimates, spec.resonances, strict=True):
+        try:
+            modes = complex_modes(model.device, r.W0, nev=nev)
+        except ModeNotFoundError as e:
+            est["eigen"] = {"error": str(e)}
+            continue
+        near = [m for m in modes if abs(m.W.real - r.W0) < 10 * max(r.fwhm, 1e-9)]
+        m = max(near, key=lambda m: m.fraction) if near else min(
+            modes, key=lambda m: abs(m.W.real - r.W0))
+        est["eigen"] = {"W0": m.W.real, "Q": m.Q, "cavity_fraction": m.fraction}
 
 
 def _run_key(cfg: DeviceConfig, sweep: Sweep) -> str:
@@ -212,7 +289,12 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
             break
         run(new)
     seconds = float(np.mean(timings)) if timings else 0.0
-    return _assemble(points, sweep.polarization, sweep, model.dofs, seconds)
+    spec = _assemble(points, sweep.polarization, sweep, model.dofs, seconds)
+    if sweep.eigen and spec.resonances:
+        if progress:
+            progress(f"complex eigenfrequencies near {len(spec.resonances)} resonance(s)")
+        eigen_estimates(model, spec)
+    return spec
 
 
 # ====================================================================== PML check

@@ -11,7 +11,15 @@ import numpy as np
 
 from pncdolfinx.geometry.layouts import Layout
 
-__all__ = ["plot_bands", "plot_design", "plot_mesh", "plot_spectrum", "read_msh_triangles"]
+__all__ = [
+    "field_magnitude",
+    "plot_bands",
+    "plot_design",
+    "plot_field",
+    "plot_mesh",
+    "plot_spectrum",
+    "read_msh_triangles",
+]
 
 _GROUP_COLOURS = {
     "solid": "#b9c6d6",
@@ -275,6 +283,61 @@ def plot_spectrum(data: dict, out: str | Path, *, title: str = "") -> Path:
         ax2.set_title(f"sharpest resonance: Q = {r['Q']:.4g}")
         ax2.grid(alpha=0.3)
         ax2.legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    out = Path(out)
+    fig.savefig(out, dpi=130)
+    plt.close(fig)
+    return out
+
+
+def field_magnitude(u: np.ndarray) -> np.ndarray:
+    """|u_z| (SH) or |u| = sqrt(|u_x|^2 + |u_y|^2) (in-plane) of gridded complex values."""
+    return np.sqrt(np.sum(np.abs(u) ** 2, axis=-1))
+
+
+def plot_field(data: dict, out: str | Path, *, title: str = "", zoom=None,
+               outlines=()) -> Path:
+    """Amplitude picture of a field sampled on a grid (holes and vacuum white).
+
+    Args:
+        data: ``{"x", "y", "u"}`` as written by ``sample_on_grid`` (an NPZ loads as such).
+        out: PNG path.
+        title: figure title.
+        zoom: optional (x0, y0, x1, y1) of a second panel (e.g. the cavity).
+        outlines: rectangles (x0, y0, x1, y1) drawn on top (cavity cell, PML boundary).
+    """
+    plt = _pyplot()
+    import matplotlib.patches as mpatches
+
+    x, y = np.asarray(data["x"]), np.asarray(data["y"])
+    mag = field_magnitude(np.asarray(data["u"]))
+    panels = [None] if zoom is None else [None, zoom]
+    aspect = (x[-1] - x[0]) / (y[-1] - y[0])
+    fig, axes = plt.subplots(1, len(panels), squeeze=False,
+                             figsize=(5.5 * min(aspect, 2.5) + (5 if zoom else 0), 5.2),
+                             gridspec_kw={"width_ratios": [min(aspect, 2.5)]
+                                          + ([1.0] if zoom else [])})
+    vmax = np.nanmax(mag) if np.isfinite(mag).any() else 1.0
+    for ax, box in zip(axes[0], panels, strict=True):
+        xs, ys, m = x, y, mag
+        if box is not None and "u_zoom" in data:  # a finer grid of the zoom, when saved
+            xs, ys = np.asarray(data["x_zoom"]), np.asarray(data["y_zoom"])
+            m = field_magnitude(np.asarray(data["u_zoom"]))
+        im = ax.imshow(m, origin="lower", extent=(xs[0], xs[-1], ys[0], ys[-1]), cmap="inferno",
+                       vmin=0, vmax=vmax, interpolation="nearest")
+        for r in outlines:
+            ax.add_patch(mpatches.Rectangle((r[0], r[1]), r[2] - r[0], r[3] - r[1],
+                                            fill=False, ec="#5fd3ff", lw=0.8, ls="--"))
+        if box is not None:
+            ax.set_xlim(box[0], box[2])
+            ax.set_ylim(box[1], box[3])
+            ax.set_title("zoom")
+        ax.set_xlabel("x / a")
+        ax.set_ylabel("y / a")
+        ax.set_facecolor("white")
+    fig.colorbar(im, ax=axes[0, -1], shrink=0.8, label="|u| (normalized)")
     if title:
         fig.suptitle(title)
     fig.tight_layout()

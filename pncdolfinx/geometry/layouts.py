@@ -39,6 +39,8 @@ __all__ = [
     "Segment",
     "drop_filter",
     "homogeneous_strip",
+    "layout_from_key",
+    "point_defect",
     "unit_cell",
     "waveguide_supercell",
 ]
@@ -364,6 +366,25 @@ class Layout:
         }
 
 
+def layout_from_key(key: dict) -> Layout:
+    """Rebuild a :class:`Layout` from its :meth:`Layout.key` (e.g. read back from JSON)."""
+    def design(c):
+        n = int(c["N"])
+        return np.array([int(ch) for ch in c["design"]], dtype=np.int8).reshape(n, n)
+
+    return Layout(
+        key["name"], Rect(*key["box"]), Rect(*key["interior"]),
+        tuple(Block(x0, y0, nx, ny, r, frozenset(tuple(ij) for ij in rem))
+              for x0, y0, nx, ny, r, rem in key["blocks"]),
+        tuple(Rect(*s) for s in key["strips"]),
+        tuple(CavityCell(c["name"], c["x0"], c["y0"], design(c), c["size"])
+              for c in key["cavities"]),
+        tuple((n, Rect(*r)) for n, r in key["monitors"]),
+        tuple((n, Segment(*g)) for n, g in key["lines"]),
+        tuple(key["periodic"]),
+    )
+
+
 # ====================================================================== building blocks
 def _w1_section(x0: float, nx: int, w: float, n_below: int, n_above: int, radius: float):
     """Two half-crystals of ``n_below`` and ``n_above`` rows around a strip |y| <= w/2."""
@@ -477,6 +498,25 @@ def drop_filter(
         "drop_filter" if with_cavity else "straight_waveguide", box, interior, (below, above),
         strips, cavities=cavities, monitors=(("sigma_out", sigma),), lines=lines,
     )
+
+
+def point_defect(lattice: Lattice, cavity: Cavity, *, n_cells: int = 3, pml: int = 2,
+                 repair: bool = False) -> Layout:
+    """A cavity cell in the bulk crystal: ``n_cells`` rings of holes, then a PML of ``pml``.
+
+    The model is centred on the cavity (at the origin), so it has the full symmetry of the
+    square: the right device for the cavity's own modes and their symmetry.
+    """
+    n = 2 * n_cells + 1 + 2 * pml
+    x0 = -0.5 * n
+    block = Block(x0, x0, n, n, lattice.r_over_a)
+    i = n // 2
+    design = check_connected(cavity.pixels, repair=repair)
+    cell = block.cell(i, i)
+    box = block.rect
+    inner = 0.5 * (2 * n_cells + 1)
+    return Layout("point_defect", box, Rect(-inner, -inner, inner, inner), (block.without(i, i),),
+                  cavities=(CavityCell("cavity", cell.x0, cell.y0, design),))
 
 
 def homogeneous_strip(length: float = 8.0, height: float = 1.0, *, pml: int = 4,

@@ -164,6 +164,9 @@ class HarmonicProblem:
         return bcs
 
     def _load(self, force: float):
+        self.has_source = "source" in self.dm.facet_groups
+        if not self.has_source:  # e.g. a cavity in the bulk crystal, for its modes only
+            return dolfinx.fem.petsc.create_vector(self.V)
         v = ufl.TestFunction(self.V)
         dS = self.dm.measure("dS")(self.dm.facet_groups["source"])
         ds = self.dm.measure("ds")(self.dm.facet_groups["source"])
@@ -205,6 +208,8 @@ class HarmonicProblem:
     def solve(self, omega: float, rhs=None) -> dolfinx.fem.Function:
         """Displacement field at ``omega`` (one factorization, reused sweep to sweep)."""
         omega = self._check_omega(omega)
+        if rhs is None and not self.has_source:
+            raise ParameterError(f"{self.dm.layout.name} has no 'source' line to drive it")
         if self._A is None:
             self._A = self.operator(omega)
             self._lu = Factorization(self._A, self.comm)
@@ -237,6 +242,11 @@ class HarmonicProblem:
         one = dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(1.0))
         area = self._scalar(one * dx).real
         return self._scalar(poynting_x(u, omega, self.polarization, self.lam) * dx).real / area
+
+    def cell_energy(self, u, group: str) -> float:
+        """Int |u|^2 over a cell group (the cavity intensity of the paper's Figs. 6, 12)."""
+        tag = self.dm.cell_groups[group]
+        return self._scalar(ufl.inner(u, u) * self.dm.measure("dx")(tag)).real
 
     def source_power(self, u, omega: float, force: float = 1.0) -> float:
         """Time-averaged power injected by the line load: (omega/2) Im int f . conj(u)."""

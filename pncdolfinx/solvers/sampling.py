@@ -10,7 +10,7 @@ import dolfinx.geometry
 import numpy as np
 from mpi4py import MPI
 
-__all__ = ["sample"]
+__all__ = ["sample", "sample_on_grid"]
 
 
 def sample(u, points) -> tuple[np.ndarray, np.ndarray]:
@@ -57,3 +57,29 @@ def sample(u, points) -> tuple[np.ndarray, np.ndarray]:
     total = np.zeros_like(values)
     comm.Allreduce(values, total, op=MPI.SUM)
     return total, owner < comm.size
+
+
+def sample_on_grid(u, rect, *, n: int = 400, aspect: float | None = None) -> dict:
+    """Field values on a regular grid over ``rect`` (NaN in holes and vacuum pixels).
+
+    Args:
+        u: the field (scalar or vector valued).
+        rect: object with x0, y0, x1, y1 (e.g. a layout ``Rect``).
+        n: grid points along the longer side.
+        aspect: ignored unless given: force ny = n / aspect.
+
+    Returns:
+        ``{"x": (nx,), "y": (ny,), "u": (ny, nx, value_size) complex}``, equal on all ranks.
+    """
+    lx, ly = rect.x1 - rect.x0, rect.y1 - rect.y0
+    if aspect is None:
+        nx, ny = (n, max(2, round(n * ly / lx))) if lx >= ly else (
+            max(2, round(n * lx / ly)), n)
+    else:
+        nx, ny = n, max(2, round(n / aspect))
+    x = np.linspace(rect.x0, rect.x1, nx)
+    y = np.linspace(rect.y0, rect.y1, ny)
+    X, Y = np.meshgrid(x, y)
+    vals, found = sample(u, np.column_stack([X.ravel(), Y.ravel()]))
+    vals[~found] = np.nan
+    return {"x": x, "y": y, "u": vals.reshape(ny, nx, -1)}

@@ -1,0 +1,156 @@
+"""Cavity modes and field pictures: the workflow behind ``pnc mode``.
+
+It also writes the field output of ``pnc spectrum``.
+A mode search checks that the target lies in a complete band gap of the lattice (a mode
+outside the gaps cannot be confined), solves the complex-frequency eigenproblem of the
+device or of the cavity in the bulk crystal (:mod:`pncdolfinx.solvers.modes`), labels the
+modes by their symmetry about the cavity centre and saves the best one: ``mode.json``,
+the field on a grid (``mode_field.npz``, re-plotted by ``pnc plot``), a picture and an XDMF
+file for ParaView.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from pncdolfinx.params import Bands, DeviceConfig, ModeSearch, ParameterError
+
+__all__ = ["ModeResult", "check_in_gap", "find_modes", "save_field"]
+
+
+def check_in_gap(cfg: DeviceConfig, polarization: str, W: float, *, comm=None, cache=None):
+    """Raise a clear error when W lies outside every complete gap of the lattice.
+
+    Returns:
+        The gap that contains W.
+    """
+    from pncdolfinx.bands import _problem, unit_cell_bands
+    from pncdolfinx.geometry.layouts import unit_cell
+    from pncdolfinx.meshing import create_mesh
+
+    dm = create_mesh(unit_cell(cfg.lattice), cfg.resolution, comm, cache=cache)
+    prob = _problem(dm, polarization, cfg.material.lam_hat, cfg.resolution.degree)
+    cell = unit_cell_bands(prob, Bands(polarizations=(polarization,), n_per_segment=8,
+                                       n_bands=8, supercell=False))
+    for g in cell.gaps:
+        if g.contains(W):
+            return g
+    gaps = ", ".join(f"{g.lower:.4f}-{g.upper:.4f}" for g in cell.gaps) or "none"
+    raise ParameterError(f"target W = {W} lies outside the complete {polarization} band gaps "
+                         f"of the lattice (r/a = {cfg.lattice.r_over_a}: {gaps}); no cavity "
+                         "mode can be confined there")
+
+
+def _edge_points(rect, n: int = 31) -> np.ndarray:
+    """Sample points on a grid over the central part of a rectangle."""
+    x = np.linspace(rect.x0, rect.x1, n)
+    y = np.linspace(rect.y0, rect.y1, n)
+    return np.array([(a, b) for a in x for b in y])
+
+
+@dataclass
+class ModeResult:
+    """The modes found near a target, the best (cavity) mode first."""
+
+    search: ModeSearch
+    modes: list
+    characters: dict
+    model_layout: object
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict (the layout of ``mode.json``)."""
+        return {"polarization": self.search.polarization, "W_target": self.search.W_target,
+                "model": self.search.model, "modes": [m.to_dict() for m in self.modes],
+                "best": self.modes[0].to_dict(), "symmetry_characters": self.characters}
+
+
+def find_modes(cfg: DeviceConfig, search: ModeSearch, *, comm=None, cache=None,
+               min_fraction: float = 0.01) -> ModeResult:
+    """Resonant cavity modes near ``search.W_target``.
+
+    Raises:
+        ParameterError: the target lies outside the band gaps.
+        ModeNotFoundError: no mode with at least ``min_fraction`` of its energy in the
+            cavity near the target.
+    """
+    from mpi4py import MPI
+
+    from pncdolfinx.analysis.symmetry import symmetry_characters
+    from pncdolfinx.geometry.layouts import point_defect
+    from pncdolfinx.meshing import create_mesh
+    from pncdolfinx.solvers.harmonic import HarmonicProblem
+    from pncdolfinx.solvers.modes import ModeNotFoundError, complex_modes
+
+    comm = comm or MPI.COMM_WORLD
+    check_in_gap(cfg, search.polarization, search.W_target, comm=comm, cache=cache)
+    if search.model == "crystal":
+        layout = point_defect(cfg.lattice, cfg.cavity, n_cells=search.n_cells,
+                              pml=search.pml_cells)
+    else:
+        layout = cfg.layout()
+    dm = create_mesh(layout, cfg.resolution, comm, cache=cache)
+    hp = HarmonicProblem(dm, polarization=search.polarization, lam_hat=cfg.material.lam_hat,
+                         pml=replace(cfg.pml), degree=cfg.resolution.degree)
+    window = 0.02
+    modes = complex_modes(hp, search.W_target, nev=search.nev, window=window)
+    near = [m for m in modes if abs(m.W.real - search.W_target) <= window * search.W_target]
+    if not layout.cavities or not near or near[0].fraction < min_fraction:
+        hint = ", ".join(f"W = {m.W.real:.5f} ({100 * m.fraction:.2g}% in the cavity)"
+                         for m in modes[:3])
+        raise ModeNotFoundError(
+            f"no cavity mode near W = {search.W_target} (within {100 * window:g}% holding at "
+            f"least {100 * min_fraction:g}% of its energy in the cavity); nearest modes: "
+            f"{hint}")
+    cav = layout.cavities[0].rect
+    centre = cav.center
+    box = type(cav)(cav.x0 - 1.0, cav.y0 - 1.0, cav.x1 + 1.0, cav.y1 + 1.0)
+    chars = symmetry_characters(modes[0].u, _edge_points(box) if search.model == "crystal"
+                                else _edge_points(cav), search.polarization, centre)
+    return ModeResult(search, modes, chars, layout)
+
+
+def save_field(u, layout, folder: str | Path, stem: str, *, comm, title: str = "",
+               n: int = 500) -> Path:
+    """Field on a grid (NPZ), its picture with a cavity zoom (PNG) and an XDMF file."""
+    import dolfinx.io
+
+    from pncdolfinx.solvers.sampling import sample_on_grid
+
+    folder = Path(folder)
+    grid = sample_on_grid(u, layout.box, n=n)
+    outlines = [layout.interior.as_tuple()] + [c.rect.as_tuple() for c in layout.cavities]
+    zoom = None
+    extra = {}
+    if layout.cavities:
+        c = layout.cavities[0].rect
+        zoom = (c.x0 - 1.5, c.y0 - 1.5, c.x1 + 1.5, c.y1 + 1.5)
+        fine = sample_on_grid(u, type(c)(*zoom), n=300)
+        extra = {"x_zoom": fine["x"], "y_zoom": fine["y"], "u_zoom": fine["u"]}
+        grid.update(extra)
+    if comm.rank == 0:
+        np.savez_compressed(folder / f"{stem}.npz", x=grid["x"], y=grid["y"], u=grid["u"],
+                            outlines=np.array(outlines),
+                            zoom=np.array(zoom if zoom else [], dtype=float),
+                            title=np.array(title), **extra)
+        from pncdolfinx.viz import plot_field
+
+        plot_field(grid, folder / f"{stem}.png", title=title, zoom=zoom, outlines=outlines)
+    with dolfinx.io.XDMFFile(comm, str(folder / f"{stem}.xdmf"), "w") as f:
+        f.write_mesh(u.function_space.mesh)
+        f.write_function(u)
+    return folder / f"{stem}.png"
+
+
+def write_mode_result(result: ModeResult, folder: str | Path, *, comm) -> None:
+    """``mode.json`` and the best mode's field files."""
+    folder = Path(folder)
+    if comm.rank == 0:
+        (folder / "mode.json").write_text(json.dumps(result.to_dict(), indent=1))
+    best = result.modes[0]
+    save_field(best.u, result.model_layout, folder, "mode_field", comm=comm,
+               title=f"{result.search.polarization} cavity mode W = {best.W.real:.7f}, "
+                     f"Q = {best.Q:.4g}")

@@ -1,0 +1,148 @@
+"""Complex-frequency (resonant) modes of a device with PML: K x = omega^2 M x.
+
+The PML stretch is frequency-scaled (sigma proportional to omega), so the truncated problem
+is exactly this linear generalized eigenproblem at every frequency: no fixed-point
+iteration on omega is needed. K and M are complex-symmetric; SLEPc solves it with
+shift-and-invert about the target omega_0^2 (MUMPS LU). Resonances have complex
+eigenfrequencies omega = omega_r + i omega_i with |omega_i| << omega_r and
+Q = omega_r / (2 |omega_i|).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pncdolfinx import _stack  # noqa: F401  (must precede dolfinx/petsc4py/slepc4py)
+
+# isort: split
+
+import dolfinx
+import dolfinx.fem
+import ufl
+from petsc4py import PETSc
+from slepc4py import SLEPc
+
+from pncdolfinx.params import W_from_omega_hat, omega_hat_from_W
+
+__all__ = ["Mode", "ModeNotFoundError", "complex_modes"]
+
+
+class ModeNotFoundError(RuntimeError):
+    """No resonant mode was found near the requested frequency."""
+
+
+@dataclass
+class Mode:
+    """A resonant mode.
+
+    Attributes:
+        omega: complex omega_hat = omega a / c_t.
+        W: complex normalized frequency.
+        Q: quality factor Re(omega) / (2 |Im(omega)|).
+        fraction: share of the field energy int |u|^2 (physical region) in ``region``.
+        u: the mode field, normalized to max |u| = 1 on the sampled physical region.
+    """
+
+    omega: complex
+    W: complex
+    Q: float
+    fraction: float
+    u: object
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary (without the field)."""
+        return {"W_real": self.W.real, "W_imag": self.W.imag, "omega_real": self.omega.real,
+                "omega_imag": self.omega.imag, "Q": self.Q, "fraction": self.fraction}
+
+
+def _energy(problem, u, groups) -> float:
+    tags = tuple(problem.dm.cell_groups[g] for g in groups if g in problem.dm.cell_groups)
+    if not tags:
+        return 0.0
+    form = ufl.inner(u, u) * problem.dm.measure("dx")(tags)
+    local = dolfinx.fem.assemble_scalar(dolfinx.fem.form(form))
+    return float(np.real(problem.comm.allreduce(local)))
+
+
+def complex_modes(problem, W_target: float, *, nev: int = 6, region: str = "cavity",
+                  tol: float = 1e-10, max_it: int = 300, window: float = 0.02) -> list[Mode]:
+    """Resonant modes of a :class:`~pncdolfinx.solvers.harmonic.HarmonicProblem` near W.
+
+    Args:
+        problem: the harmonic problem (its K, M, PML and boundary conditions are used).
+        W_target: normalized frequency to look around.
+        nev: number of eigenpairs.
+        region: cell group whose energy share ranks the modes (``"cavity"``).
+        tol: SLEPc relative tolerance.
+        max_it: SLEPc iteration limit.
+        window: relative distance |W - W_target| / W_target within which modes are ranked
+            by their energy share in ``region``.
+
+    Returns:
+        The modes within ``window`` of the target, by decreasing energy share in
+        ``region`` (the cavity mode first), then the others by distance to the target.
+
+    Raises:
+        ModeNotFoundError: SLEPc converged no eigenpair near the target.
+    """
+    if not (np.isfinite(W_target) and W_target > 0):
+        raise ValueError(f"target frequency W = {W_target!r} must lie in (0, inf)")
+    if nev < 1:
+        raise ValueError(f"nev = {nev} must be >= 1")
+    lam0 = float(omega_hat_from_W(W_target)) ** 2
+    eps = SLEPc.EPS().create(problem.comm)
+    eps.setOptionsPrefix("pnc_modes_")
+    eps.setOperators(problem.K, problem.M)
+    eps.setProblemType(SLEPc.EPS.ProblemType.GNHEP)
+    eps.setDimensions(nev)
+    eps.setTarget(lam0)
+    eps.setWhichEigenpairs(SLEPc.EPS.Which.TARGET_MAGNITUDE)
+    st = eps.getST()
+    st.setType(SLEPc.ST.Type.SINVERT)
+    st.setShift(lam0)
+    ksp = st.getKSP()
+    ksp.setType(PETSc.KSP.Type.PREONLY)
+    ksp.getPC().setType(PETSc.PC.Type.LU)
+    ksp.getPC().setFactorSolverType("mumps")
+    eps.setTolerances(tol, max_it)
+    eps.setFromOptions()
+    eps.solve()
+    n = eps.getConverged()
+    if n == 0:
+        raise ModeNotFoundError(f"no resonant mode converged near W = {W_target} "
+                                f"(SLEPc reason {eps.getConvergedReason()})")
+    physical = [g for g in problem.dm.cell_groups if not g.startswith("pml_")]
+    modes = []
+    x = problem.K.createVecRight()
+    for i in range(n):
+        lam = complex(eps.getEigenpair(i, x))
+        omega = np.sqrt(lam)
+        if omega.real < 0:
+            omega = -omega
+        u = dolfinx.fem.Function(problem.V, name="mode")
+        u.x.petsc_vec.array[:] = x.array
+        u.x.scatter_forward()
+        total = _energy(problem, u, physical)
+        share = _energy(problem, u, [region]) / total if total > 0 else 0.0
+        peak = problem.comm.allreduce(float(np.max(np.abs(u.x.array), initial=0.0)),
+                                      op=_max_op())
+        if peak > 0:
+            u.x.array[:] /= peak
+        Q = omega.real / (2.0 * abs(omega.imag)) if omega.imag != 0 else float("inf")
+        modes.append(Mode(complex(omega), complex(W_from_omega_hat(omega.real)
+                                                  + 1j * W_from_omega_hat(omega.imag)),
+                          float(Q), float(share), u))
+    eps.destroy()
+    near = [m for m in modes if abs(m.W.real - W_target) <= window * W_target]
+    far = [m for m in modes if m not in near]
+    near.sort(key=lambda m: -m.fraction)
+    far.sort(key=lambda m: abs(m.W.real - W_target))
+    return near + far
+
+
+def _max_op():
+    from mpi4py import MPI
+
+    return MPI.MAX

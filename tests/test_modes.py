@@ -1,0 +1,116 @@
+"""Complex-frequency cavity modes: symmetry, Q against spectral estimates, errors, CLI."""
+
+import json
+
+import numpy as np
+import pytest
+
+from pncdolfinx.analysis.symmetry import symmetry_characters
+from pncdolfinx.cli import main
+from pncdolfinx.geometry.layouts import point_defect
+from pncdolfinx.meshing import create_mesh
+from pncdolfinx.params import (
+    PML,
+    Cavity,
+    DeviceConfig,
+    Lattice,
+    Material,
+    ModeSearch,
+    ParameterError,
+    Resolution,
+    Sweep,
+    Waveguide,
+)
+from pncdolfinx.solvers.harmonic import HarmonicProblem
+from pncdolfinx.solvers.modes import ModeNotFoundError, complex_modes
+
+LAM = Material().lam_hat
+FILLED = Cavity(N=2, design=np.ones((2, 2)))
+
+
+@pytest.fixture(scope="module")
+def defect_mesh(mesh_cache):
+    lay = point_defect(Lattice(), FILLED, n_cells=3, pml=2)
+    return create_mesh(lay, Resolution(h_bulk=0.15), cache=mesh_cache)
+
+
+GRID = np.array([(x, y) for x in np.linspace(-2.4, 2.4, 33) for y in np.linspace(-2.4, 2.4, 33)])
+
+
+@pytest.mark.parametrize(("pol", "W", "expected"), [
+    ("sh", 0.594, {"mirror_x": 1, "mirror_y": 1, "diagonal": 1}),  # A1, the monopole
+    ("sh", 0.418, {"mirror_x": -1, "mirror_y": -1, "diagonal": 1}),
+    ("inplane", 0.565, {"mirror_x": 1, "mirror_y": 1, "diagonal": -1}),
+])
+def test_cavity_modes_belong_to_irreducible_representations(defect_mesh, pol, W, expected):
+    hp = HarmonicProblem(defect_mesh, polarization=pol, lam_hat=LAM)
+    mode = complex_modes(hp, W, nev=3)[0]
+    assert abs(mode.W.real - W) < 2e-3
+    assert mode.W.imag > 0  # e^{+i omega t}: a leaking mode decays in time
+    assert mode.Q > 1e4  # confined by the gap, 3 rings of holes
+    chars = symmetry_characters(mode.u, GRID, pol)
+    for op, sign in expected.items():
+        assert chars[op] == pytest.approx(sign, abs=1e-4), (op, chars)
+
+
+def small_filter():
+    return DeviceConfig(waveguide=Waveguide(n_cols=9, n_rows=3),
+                        cavity=Cavity(N=2, H=1, design=np.ones((2, 2))),
+                        pml=PML(left=6, right=6, bottom=1, top=1),
+                        resolution=Resolution(h_bulk=0.15))
+
+
+@pytest.mark.slow
+def test_eigenvalue_q_agrees_with_spectral_q(mesh_cache, tmp_path):
+    from pncdolfinx.spectrum import DeviceModel, compute_spectrum
+
+    cfg = small_filter()
+    model = DeviceModel(cfg, "sh", cache=mesh_cache)
+    mode = complex_modes(model.device, 0.596, nev=4)[0]
+    w0, gamma = mode.W.real, mode.W.real / mode.Q
+    assert 1e3 < mode.Q < 1e4  # the test cavity of the issue
+    sweep = Sweep(W_min=w0 - 12 * gamma, W_max=w0 + 12 * gamma, n_points=17, max_solves=60)
+    spec = compute_spectrum(cfg, sweep, model=model, outdir=tmp_path)
+    (res,) = [r for r in spec.resonances if r.kind == "dip"]
+    est = spec.q_estimates[0]
+    q_eig = est["eigen"]["Q"]
+    assert q_eig == pytest.approx(mode.Q, rel=1e-6)
+    for how in ("fwhm", "fano", "rational", "intensity"):
+        assert est[how]["Q"] == pytest.approx(q_eig, rel=0.05), (how, est)
+    assert est["rational"]["W0"] == pytest.approx(w0, rel=1e-6)  # same pole, two methods
+    assert res.samples_in_fwhm >= 5
+    saved = json.loads(spec.save(tmp_path / "s.json").read_text())
+    assert saved["q_estimates"][0]["eigen"]["Q"] == pytest.approx(q_eig)
+
+
+def test_target_outside_gap_and_no_mode(mesh_cache, tmp_path):
+    from pncdolfinx.resonance import find_modes
+
+    cfg = DeviceConfig(cavity=FILLED, resolution=Resolution(h_bulk=0.15))
+    with pytest.raises(ParameterError, match=r"W = 0.9 lies outside the complete sh band gaps"):
+        find_modes(cfg, ModeSearch(W_target=0.9, model="crystal"), cache=mesh_cache)
+    # inside the gap but far from every defect mode of the filled cell: no cavity mode
+    with pytest.raises(ModeNotFoundError, match="no cavity mode near W = 0.5"):
+        find_modes(cfg, ModeSearch(W_target=0.5, model="crystal", nev=2), cache=mesh_cache)
+
+
+def test_pnc_mode_and_plot(tmp_path, mesh_cache):
+    cfg = tmp_path / "m.toml"
+    cfg.write_text('[cavity]\nN = 2\ndesign = "solid"\n[resolution]\nh_bulk = 0.15\n'
+                   '[mode]\nW_target = 0.594\nmodel = "crystal"\nnev = 3\n')
+    out = tmp_path / "o"
+    assert main(["mode", str(cfg), "-o", str(out), "--cache", str(mesh_cache)]) == 0
+    data = json.loads((out / "mode.json").read_text())
+    assert data["best"]["Q"] > 1e4
+    assert data["symmetry_characters"]["diagonal"] == pytest.approx(1.0, abs=1e-4)
+    png = out / "mode_field.png"
+    first = png.stat().st_size
+    from PIL import Image
+
+    img = np.asarray(Image.open(png).convert("L"), dtype=float)
+    assert first > 20_000 and img.std() > 20  # a picture, not a blank canvas
+    png.unlink()
+    assert main(["plot", str(out)]) == 0  # regenerated from mode_field.npz, no solving
+    assert png.stat().st_size > 20_000
+    assert (out / "mode_field.xdmf").exists()
+    assert main(["plot", str(tmp_path / "nothing")]) == 2
