@@ -115,7 +115,11 @@ def find_modes(cfg: DeviceConfig, search: ModeSearch, *, comm=None, cache=None,
 
 def save_field(u, layout, folder: str | Path, stem: str, *, comm, title: str = "",
                n: int = 500) -> Path:
-    """Field on a grid (NPZ), its picture with a cavity zoom (PNG) and an XDMF file."""
+    """Field on a grid (NPZ), its picture with a cavity zoom (PNG) and an XDMF file.
+
+    Serial runs also render the field on its finite-element mesh with pyvista
+    (``<stem>_fe.png``).
+    """
     import dolfinx.io
 
     from pncdolfinx.solvers.sampling import sample_on_grid
@@ -142,6 +146,9 @@ def save_field(u, layout, folder: str | Path, stem: str, *, comm, title: str = "
     with dolfinx.io.XDMFFile(comm, str(folder / f"{stem}.xdmf"), "w") as f:
         f.write_mesh(u.function_space.mesh)
         f.write_function(u)
+    from pncdolfinx.viz import render_field_pyvista
+
+    render_field_pyvista(u, folder / f"{stem}_fe.png")  # serial runs: the FE field itself
     return folder / f"{stem}.png"
 
 

@@ -19,6 +19,7 @@ __all__ = [
     "plot_mesh",
     "plot_spectrum",
     "read_msh_triangles",
+    "render_field_pyvista",
 ]
 
 _GROUP_COLOURS = {
@@ -250,8 +251,9 @@ def plot_spectrum(data: dict, out: str | Path, *, title: str = "") -> Path:
     plt = _pyplot()
     W, T, ratio = (np.asarray(data[k], dtype=float) for k in ("W", "T", "ratio"))
     res = data.get("resonances", [])
-    fig, axes = plt.subplots(1, 2 if res else 1, figsize=(12 if res else 7, 4.5),
-                             squeeze=False)
+    intensity = data.get("cavity_intensity")
+    ncol = 1 + bool(res) + (intensity is not None)
+    fig, axes = plt.subplots(1, ncol, figsize=(6 * ncol, 4.5), squeeze=False)
     ax = axes[0, 0]
     if np.isfinite(T).any():
         ax.plot(W, T, "-", color="k", lw=1.2, label="T = Φout / Φout(reference)")
@@ -283,6 +285,15 @@ def plot_spectrum(data: dict, out: str | Path, *, title: str = "") -> Path:
         ax2.set_title(f"sharpest resonance: Q = {r['Q']:.4g}")
         ax2.grid(alpha=0.3)
         ax2.legend(fontsize=8)
+    if intensity is not None:
+        ax3 = axes[0, -1]
+        inten = np.asarray(intensity, dtype=float)
+        ax3.semilogy(W, inten / np.nanmax(inten), ".-", color="#d62728", ms=3)
+        qs = [e["intensity"] for e in data.get("q_estimates", []) if "intensity" in e]
+        ax3.set_title("cavity intensity" + (f": Q = {qs[0]['Q']:.4g}" if qs else ""))
+        ax3.set_xlabel("W = f a / c_t")
+        ax3.set_ylabel("∫cavity |u|² (normalized)")
+        ax3.grid(alpha=0.3, which="both")
     if title:
         fig.suptitle(title)
     fig.tight_layout()
@@ -344,4 +355,37 @@ def plot_field(data: dict, out: str | Path, *, title: str = "", zoom=None,
     out = Path(out)
     fig.savefig(out, dpi=130)
     plt.close(fig)
+    return out
+
+
+def render_field_pyvista(u, out: str | Path, *, title: str = "|u|") -> Path | None:
+    """Offscreen pyvista rendering of a field on its own finite-element mesh.
+
+    Draws |u| (SH: |u_z|; in-plane: sqrt(|u_x|^2 + |u_y|^2)) on the Lagrange cells of the
+    field's space, holes left empty. Serial only (returns None on more than one rank: the
+    gridded ``plot_field`` picture covers the parallel case).
+    """
+    if u.function_space.mesh.comm.size > 1:
+        return None
+    import dolfinx.plot
+    import pyvista
+
+    try:  # VTK complains about the missing X display before falling back to offscreen
+        import vtk
+
+        vtk.vtkLogger.SetStderrVerbosity(vtk.vtkLogger.VERBOSITY_OFF)
+    except (ImportError, AttributeError):
+        pass
+    pyvista.OFF_SCREEN = True
+    cells, types, x = dolfinx.plot.vtk_mesh(u.function_space)
+    grid = pyvista.UnstructuredGrid(cells, types, x)
+    vals = np.asarray(u.x.array).reshape(len(x), -1)
+    grid.point_data[title] = np.sqrt(np.sum(np.abs(vals) ** 2, axis=1))
+    plotter = pyvista.Plotter(off_screen=True, window_size=(1200, 900))
+    plotter.add_mesh(grid, scalars=title, cmap="inferno", show_edges=False)
+    plotter.view_xy()
+    plotter.set_background("white")
+    out = Path(out)
+    plotter.screenshot(str(out))
+    plotter.close()
     return out

@@ -54,7 +54,8 @@ def test_cavity_modes_belong_to_irreducible_representations(defect_mesh, pol, W,
 
 
 def small_filter():
-    return DeviceConfig(waveguide=Waveguide(n_cols=9, n_rows=3),
+    # 4 rows: two rows of holes above the filled cell keep Q above 1e3 (3 rows: Q = 900)
+    return DeviceConfig(waveguide=Waveguide(n_cols=9, n_rows=4),
                         cavity=Cavity(N=2, H=1, design=np.ones((2, 2))),
                         pml=PML(left=6, right=6, bottom=1, top=1),
                         resolution=Resolution(h_bulk=0.15))
@@ -113,4 +114,6 @@ def test_pnc_mode_and_plot(tmp_path, mesh_cache):
     assert main(["plot", str(out)]) == 0  # regenerated from mode_field.npz, no solving
     assert png.stat().st_size > 20_000
     assert (out / "mode_field.xdmf").exists()
+    fe = np.asarray(Image.open(out / "mode_field_fe.png").convert("L"), dtype=float)
+    assert fe.std() > 20  # the pyvista rendering of the FE field is not blank
     assert main(["plot", str(tmp_path / "nothing")]) == 2
