@@ -6,6 +6,7 @@
     pnc bands CONFIG [-o OUTDIR]     # Bloch bands, gaps, waveguide dispersion: JSON + PNG
     pnc spectrum CONFIG [--check-pml] # transmission spectrum, resonances; PML reflection
     pnc mode CONFIG                  # complex-frequency cavity modes, Q, mode pictures
+    pnc optimize CONFIG [--resume]   # GA topology optimization (mpiexec -n P: in parallel)
     pnc plot RESULT_DIR              # regenerate all pictures from saved results
 
 Every command reads a TOML config (see :mod:`pncdolfinx.config`) and writes its results
@@ -231,6 +232,78 @@ def cmd_plot(args) -> int:
     return 0
 
 
+def cmd_optimize(args) -> int:
+    """GA topology optimization of the cavity (MPI-parallel, resumable)."""
+    import dataclasses
+    import hashlib
+
+    import numpy as np
+
+    from pncdolfinx.config import load_config, load_study
+    from pncdolfinx.optimize.run import run_optimization
+
+    comm = _comm()
+    cfg = load_config(args.config)
+    opt = load_study(args.config, "optimize")
+    if args.generations is not None:
+        opt = dataclasses.replace(opt, generations=args.generations)
+    out = _outdir(args, comm)
+    key_blob = json.dumps({"cfg": {k: str(v) for k, v in dataclasses.asdict(
+        dataclasses.replace(cfg, cavity=dataclasses.replace(cfg.cavity, design=None))).items()},
+        "opt": dataclasses.asdict(opt)}, sort_keys=True, default=str)
+    key = hashlib.sha256(key_blob.encode()).hexdigest()[:16]
+    _say(comm, f"optimizing the {cfg.device} cavity ({opt.polarization}, W = {opt.W}, "
+               f"{opt.N}x{opt.N} for {opt.generations} generations"
+               + (f", then {2 * opt.N}x{2 * opt.N} for {opt.refine_generations}"
+                  if opt.refine_generations else "") + f") on {comm.size} rank(s)")
+
+    def factory(cfg_, opt_, group, N):
+        from pncdolfinx.optimize.evaluate import FullEvaluator
+
+        c = dataclasses.replace(cfg_, cavity=dataclasses.replace(cfg_.cavity, N=N, design=None))
+        return FullEvaluator(c, opt_.polarization, opt_.W, comm=group, cache=args.cache,
+                             e_star=opt_.e_star)
+
+    result = run_optimization(cfg, opt, comm=comm, outdir=out, evaluator_factory=factory,
+                              resume=args.resume, config_key=key,
+                              progress=lambda m: _say(comm, "  " + m))
+    if comm.rank == 0:
+        from pncdolfinx import viz
+
+        np.savez_compressed(out / "best_design.npz", design=result.best_design,
+                            fitness=result.best_fitness)
+        viz.plot_design(result.best_design, out / "best_design.png",
+                        title=f"best design, E/E_ref = {result.best_fitness:.4g}")
+        viz.plot_history(result.history, out / "history.png")
+        (out / "result.json").write_text(json.dumps(result.to_dict(), indent=1))
+    _say(comm, f"  wrote {out}/best_design.npz/.png, history.json/.png, result.json")
+    if not args.no_spectrum:
+        from pncdolfinx.params import Cavity, Sweep, omega_hat_from_W
+        from pncdolfinx.resonance import save_field
+        from pncdolfinx.spectrum import DeviceModel, compute_spectrum
+
+        d = result.best_design
+        best_cfg = dataclasses.replace(cfg, cavity=Cavity(N=d.shape[0], H=cfg.cavity.H,
+                                                          column=cfg.cavity.column, design=d))
+        sweep = Sweep(polarization=opt.polarization, W_min=opt.W * 0.997, W_max=opt.W * 1.003,
+                      n_points=13, max_solves=40)
+        model = DeviceModel(best_cfg, opt.polarization, comm=comm, cache=args.cache)
+        spec = compute_spectrum(best_cfg, sweep, comm=comm, model=model, outdir=out,
+                                progress=lambda m: _say(comm, "  " + m))
+        if comm.rank == 0:
+            from pncdolfinx.viz import plot_spectrum
+
+            spec.save(out / "spectrum.json")
+            plot_spectrum(spec.to_dict(), out / "spectrum.png", title="optimized cavity")
+        u = model.device.solve(float(omega_hat_from_W(opt.W)))
+        save_field(u, model.mesh.layout, out, "field", comm=comm,
+                   title=f"{opt.polarization} |u| at the target W = {opt.W}")
+        for r, est in zip(spec.resonances, spec.q_estimates, strict=True):
+            _say(comm, f"  {r.kind} at W0 = {r.W0:.7f}: efficiency {100 * r.efficiency:.1f}%, "
+                       f"Q (FWHM) {r.Q:.4g}, Q (eigen) {est.get('eigen', {}).get('Q', 'n/a')}")
+    return 0
+
+
 def _write_xdmf(dm, path: Path) -> None:
     import dolfinx.io
 
@@ -271,6 +344,15 @@ def _parser() -> argparse.ArgumentParser:
     md.add_argument("-o", "--output", help="output folder (default results/<config name>)")
     md.add_argument("--cache", help="mesh cache folder")
     md.set_defaults(func=cmd_mode)
+    op = sub.add_parser("optimize", help="GA topology optimization of the cavity")
+    op.add_argument("config", help="TOML config file (device tables and [optimize])")
+    op.add_argument("-o", "--output", help="output folder (default results/<config name>)")
+    op.add_argument("--cache", help="mesh cache folder")
+    op.add_argument("--resume", action="store_true", help="continue from the checkpoint")
+    op.add_argument("--generations", type=int, help="override [optimize] generations")
+    op.add_argument("--no-spectrum", action="store_true",
+                    help="skip the spectrum and field of the final design")
+    op.set_defaults(func=cmd_optimize)
     pl = sub.add_parser("plot", help="regenerate the pictures of a result folder")
     pl.add_argument("folder", help="a folder written by pnc mesh/bands/spectrum/mode")
     pl.set_defaults(func=cmd_plot)
@@ -281,11 +363,12 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``pnc`` console script."""
     args = _parser().parse_args(argv)
     from pncdolfinx.meshing import MeshingError
+    from pncdolfinx.optimize.checkpoint import CheckpointError
     from pncdolfinx.solvers.modes import ModeNotFoundError
 
     try:
         return args.func(args)
-    except (ParameterError, MeshingError, ModeNotFoundError) as e:  # one clear line
+    except (ParameterError, MeshingError, ModeNotFoundError, CheckpointError) as e:
         print(f"pnc {args.command}: error: {e}", file=sys.stderr, flush=True)
         return 2
 

@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from pncdolfinx.geometry.design import checkerboard
+from pncdolfinx.optimize.run import Optimization
 from pncdolfinx.params import (
     PML,
     Bands,
@@ -73,7 +74,8 @@ SECTIONS = {
     "resolution": Resolution,
 }
 #: Tables of what a command computes (not part of the device).
-STUDIES = {"bands": Bands, "spectrum": Sweep, "mode": ModeSearch}
+STUDIES = {"bands": Bands, "spectrum": Sweep, "mode": ModeSearch,
+           "optimize": Optimization}
 _TOP_KEYS = ("device",)
 
 

@@ -16,6 +16,7 @@ __all__ = [
     "plot_bands",
     "plot_design",
     "plot_field",
+    "plot_history",
     "plot_mesh",
     "plot_spectrum",
     "read_msh_triangles",
@@ -388,4 +389,32 @@ def render_field_pyvista(u, out: str | Path, *, title: str = "|u|") -> Path | No
     out = Path(out)
     plotter.screenshot(str(out))
     plotter.close()
+    return out
+
+
+def plot_history(history: list[dict], out: str | Path, *, title: str = "") -> Path:
+    """GA history: best and mean fitness per generation, feasible fraction."""
+    plt = _pyplot()
+    g = [h["generation"] for h in history]
+    best = [h["best"] if h["best"] is not None else np.nan for h in history]
+    mean = [h["mean"] if h["mean"] is not None else np.nan for h in history]
+    feas = [h.get("feasible_fraction") or 0.0 for h in history]
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    ax.semilogy(g, best, "-", color="k", label="best")
+    ax.semilogy(g, mean, "--", color="#1f77b4", label="mean")
+    ax.set_xlabel("generation")
+    ax.set_ylabel("fitness E(W) / E_ref(W)")
+    ax.grid(alpha=0.3, which="both")
+    ax2 = ax.twinx()
+    ax2.plot(g, feas, ":", color="#2ca02c", label="feasible fraction")
+    ax2.set_ylim(0, 1.05)
+    ax2.set_ylabel("feasible fraction")
+    lines = ax.get_legend_handles_labels()
+    lines2 = ax2.get_legend_handles_labels()
+    ax.legend(lines[0] + lines2[0], lines[1] + lines2[1], fontsize=8)
+    ax.set_title(title or "GA history")
+    fig.tight_layout()
+    out = Path(out)
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
     return out

@@ -1,0 +1,149 @@
+"""Candidate evaluation: pixel design -> fitness and diagnostics, behind one interface.
+
+Pipeline (the paper's Sec. II): design -> abuttal filter -> minimum-width check
+(e >= e* = a/30) -> remesh the device with this cavity (gmsh) -> harmonic solve at the
+target frequency -> fitness. The fitness is the paper's objective E(W) (Eq. 5, the mean
+Poynting flux over Sigma_out) divided by its value for the reference device (a normal
+lattice cell in place of the cavity): 1 means the cavity does nothing, 0 a perfect drop.
+Infeasible designs (minimum width violated) are not solved: they get 2 + 10 x (violating
+pixel fraction), worse than any feasible design and proportional to the violation. A
+design that gmsh or the solver cannot handle gets a penalty of 3 and the reason in its
+diagnostics, never a crash. Results are cached by the filtered design.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from pncdolfinx.optimize.checkpoint import design_key
+from pncdolfinx.optimize.filters import abuttal_filter, min_width_pixels, min_width_violation
+from pncdolfinx.params import Cavity, DeviceConfig, ParameterError, omega_hat_from_W
+
+__all__ = ["INFEASIBLE_BASE", "Evaluation", "Evaluator", "FullEvaluator"]
+
+INFEASIBLE_BASE = 2.0
+FAILED_FITNESS = 3.0
+
+
+@dataclass
+class Evaluation:
+    """Fitness of one candidate and what it took."""
+
+    fitness: float
+    feasible: bool
+    E: float = float("nan")
+    violation: int = 0
+    key: str = ""
+    seconds: dict = field(default_factory=dict)
+    error: str = ""
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict."""
+        return asdict(self)
+
+
+class Evaluator:
+    """Interface: ``evaluate(design) -> Evaluation``; subclasses implement ``_solve``."""
+
+    def __init__(self, cfg: DeviceConfig, polarization: str, W: float, *, e_star: float = 1 / 30):
+        self.cfg, self.polarization, self.W = cfg, polarization, float(W)
+        self.e_star = e_star
+        self.cache: dict[str, Evaluation] = {}
+
+    def prepare(self, design) -> tuple[np.ndarray, str, int]:
+        """Filtered design, its cache key and its minimum-width violation."""
+        # fill single enclosed voids only: a cavity keeps voids of several sizes (a centre
+        # hole and slots), which the filter's fill-all-but-the-largest mode would close
+        filtered = abuttal_filter(design, fill_enclosed=False)
+        e = min_width_pixels(filtered.shape[0], self.e_star)
+        return filtered, design_key(filtered), min_width_violation(filtered, e)
+
+    def evaluate(self, design) -> Evaluation:
+        """Fitness of a design (from the cache when its filtered design was seen)."""
+        t0 = time.perf_counter()
+        filtered, key, violation = self.prepare(design)
+        t_filter = time.perf_counter() - t0
+        if key in self.cache:
+            return self.cache[key]
+        if violation:
+            frac = violation / filtered.size
+            ev = Evaluation(INFEASIBLE_BASE + 10.0 * frac, False, violation=violation, key=key,
+                            seconds={"filter": t_filter})
+        else:
+            try:
+                ev = self._solve(filtered, key)
+            except (ParameterError, RuntimeError) as e:  # gmsh/MUMPS trouble: penalize
+                ev = Evaluation(FAILED_FITNESS, False, key=key, error=str(e))
+            ev.seconds["filter"] = t_filter
+        self.cache[key] = ev
+        return ev
+
+    def _solve(self, design: np.ndarray, key: str) -> Evaluation:
+        raise NotImplementedError
+
+
+class FullEvaluator(Evaluator):
+    """Remesh the whole device for every candidate and solve it (the reference evaluator).
+
+    Args:
+        cfg: device configuration (its cavity's N and H are used; the design is replaced).
+        polarization: ``"sh"`` or ``"inplane"``.
+        W: target normalized frequency.
+        comm: communicator of the group that evaluates (meshing on its rank 0).
+        cache: mesh cache folder for the reference model (candidate meshes go to a scratch
+            folder and are deleted once read).
+        e_star: minimum solid width in units of a.
+    """
+
+    def __init__(self, cfg: DeviceConfig, polarization: str, W: float, *, comm=None,
+                 cache=None, e_star: float = 1 / 30):
+        super().__init__(cfg, polarization, W, e_star=e_star)
+        from mpi4py import MPI
+
+        from pncdolfinx.geometry.layouts import drop_filter
+        from pncdolfinx.meshing import create_mesh
+        from pncdolfinx.solvers.harmonic import HarmonicProblem
+
+        self.comm = comm or MPI.COMM_SELF
+        self.mesh_cache = cache
+        # candidate meshes are used once: keep them out of the cache, in a scratch folder
+        import tempfile
+
+        scratch = tempfile.mkdtemp(prefix="pnc-candidates-") if self.comm.rank == 0 else None
+        self.scratch = self.comm.bcast(scratch, root=0)
+        self.omega = float(omega_hat_from_W(W))
+        ref = create_mesh(drop_filter(cfg, with_cavity=False), cfg.resolution, self.comm,
+                          cache=cache)
+        hp = HarmonicProblem(ref, polarization=polarization, lam_hat=cfg.material.lam_hat,
+                             pml=cfg.pml, degree=cfg.resolution.degree)
+        self.E_ref = hp.area_flux(hp.solve(self.omega), self.omega, "sigma_out")
+        if not self.E_ref > 0:
+            raise ParameterError(f"the reference guide carries no power at W = {W} "
+                                 f"(E = {self.E_ref:.3g}): is W on a guided branch?")
+
+    def _solve(self, design: np.ndarray, key: str) -> Evaluation:
+        from dataclasses import replace
+
+        from pncdolfinx.meshing import create_mesh
+        from pncdolfinx.solvers.harmonic import HarmonicProblem
+
+        cfg = replace(self.cfg, cavity=Cavity(N=design.shape[0], H=self.cfg.cavity.H,
+                                              column=self.cfg.cavity.column, design=design))
+        t0 = time.perf_counter()
+        dm = create_mesh(cfg.layout(), cfg.resolution, self.comm, cache=self.scratch)
+        self.comm.barrier()
+        if self.comm.rank == 0:  # read by every rank already: drop the file
+            dm.path.unlink(missing_ok=True)
+            dm.path.with_suffix(".json").unlink(missing_ok=True)
+        t1 = time.perf_counter()
+        hp = HarmonicProblem(dm, polarization=self.polarization, lam_hat=cfg.material.lam_hat,
+                             pml=cfg.pml, degree=cfg.resolution.degree)
+        t2 = time.perf_counter()
+        u = hp.solve(self.omega)
+        E = hp.area_flux(u, self.omega, "sigma_out")
+        t3 = time.perf_counter()
+        return Evaluation(E / self.E_ref, True, E=E, key=key,
+                          seconds={"mesh": t1 - t0, "assemble": t2 - t1, "solve": t3 - t2})

@@ -1,0 +1,256 @@
+"""The optimization driver: GA on rank 0, candidates evaluated by groups of ranks.
+
+``mpiexec -n P pnc optimize CONFIG`` splits the world communicator into groups of
+``ranks_per_group`` ranks; every group holds its own evaluator and evaluates a share of
+each generation's new candidates concurrently, its leader appending every finished
+evaluation to ``evaluations-<group>.jsonl``. World rank 0 owns the GA: it asks for
+candidates, skips those whose filtered design is already known (elites, duplicates, and
+everything in the logs of an interrupted run), tells the fitnesses and writes the
+checkpoint atomically after every generation. ``--resume`` continues from the checkpoint
+with the same result as an uninterrupted run; a kill loses only the evaluations in flight.
+
+The two-step scheme of the paper is two stages: N x N for ``generations``, then the best
+design refined to 2N x 2N seeds a run of ``refine_generations``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+
+import numpy as np
+
+from pncdolfinx.geometry.design import decode, gene_count
+from pncdolfinx.optimize.checkpoint import (
+    CheckpointError,
+    EvaluationLog,
+    load_checkpoint,
+    save_checkpoint,
+)
+from pncdolfinx.optimize.ga import GAOptions, GeneticAlgorithm, refine_genes
+from pncdolfinx.params import ParameterError, _check, _finite, _whole_cells
+
+__all__ = ["Optimization", "OptimizationResult", "run_optimization"]
+
+
+@dataclass(frozen=True)
+class Optimization:
+    """The ``[optimize]`` table: target, pixel grid, GA settings (the paper's defaults).
+
+    Args:
+        polarization: ``"sh"`` or ``"inplane"``.
+        W: target normalized frequency.
+        N: pixels per side of the first stage (30 in the paper).
+        generations: generations of the first stage (1000 in the paper).
+        refine_generations: generations of the 2N x 2N stage (2000; 0 skips it).
+        e_star: minimum solid width in units of a (a/30).
+        evaluator: ``"full"`` (remesh and solve the whole device).
+        ranks_per_group: MPI ranks that evaluate one candidate together.
+        population, crossover, mutation, adaptive, elitism, selection, tournament_size,
+        crossover_kind, seed: the GA options (:class:`GAOptions`).
+    """
+
+    polarization: str = "sh"
+    W: float = 0.6263142
+    N: int = 30
+    generations: int = 1000
+    refine_generations: int = 2000
+    e_star: float = 1 / 30
+    evaluator: str = "full"
+    ranks_per_group: int = 1
+    population: int = 20
+    crossover: float = 0.9
+    mutation: float = 0.02
+    adaptive: bool = True
+    elitism: int = 1
+    selection: str = "tournament"
+    tournament_size: int = 2
+    crossover_kind: str = "two_point"
+    seed: int = 0
+
+    def __post_init__(self):
+        _check("Optimization", "polarization", self.polarization,
+               self.polarization in ("sh", "inplane"), "choose 'sh' or 'inplane'")
+        _check("Optimization", "W", self.W, _finite(self.W) and self.W > 0,
+               "must lie in (0, inf)")
+        _check("Optimization", "N", self.N, isinstance(self.N, int) and self.N >= 2
+               and self.N % 2 == 0, "pixels per side must be an even integer >= 2")
+        _whole_cells("Optimization", "generations", self.generations, minimum=1)
+        _whole_cells("Optimization", "refine_generations", self.refine_generations)
+        _check("Optimization", "e_star", self.e_star, _finite(self.e_star)
+               and 0 < self.e_star < 0.5, "minimum width must lie in (0, a/2)")
+        _check("Optimization", "evaluator", self.evaluator, self.evaluator in ("full",),
+               "available evaluators: 'full'")
+        _whole_cells("Optimization", "ranks_per_group", self.ranks_per_group, minimum=1)
+        self.ga_options(0)  # validates the GA fields
+
+    def ga_options(self, stage: int) -> GAOptions:
+        """GA options of a stage (the second stage uses seed + 1)."""
+        names = {f.name for f in fields(GAOptions)}
+        kw = {k: v for k, v in asdict(self).items() if k in names}
+        kw["generations"] = self.generations if stage == 0 else self.refine_generations
+        kw["seed"] = self.seed + stage
+        return GAOptions(**kw)
+
+    def stages(self) -> list[tuple[int, int]]:
+        """(N, generations) of each stage."""
+        out = [(self.N, self.generations)]
+        if self.refine_generations:
+            out.append((2 * self.N, self.refine_generations))
+        return out
+
+
+@dataclass
+class OptimizationResult:
+    """Best design and history of a run."""
+
+    best_design: np.ndarray
+    best_fitness: float
+    history: list[dict]
+    evaluations: int
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary."""
+        return {"best_fitness": self.best_fitness, "evaluations": self.evaluations,
+                "N": int(self.best_design.shape[0]), "history": self.history}
+
+
+def _split(comm, ranks_per_group: int):
+    if comm.size % ranks_per_group:
+        raise ParameterError(f"{comm.size} MPI ranks cannot be split into groups of "
+                             f"Optimization.ranks_per_group = {ranks_per_group}")
+    color = comm.rank // ranks_per_group
+    return comm.Split(color, comm.rank), color, comm.size // ranks_per_group
+
+
+def run_optimization(cfg, opt: Optimization, *, comm, outdir, evaluator_factory,
+                     resume: bool = False, config_key: str = "", progress=None,
+                     stop_after: int | None = None) -> OptimizationResult:
+    """Run (or resume) the staged GA.
+
+    Args:
+        cfg: the device configuration.
+        opt: the optimization settings.
+        comm: world communicator.
+        outdir: output folder (checkpoint, evaluation logs, history).
+        evaluator_factory: ``factory(cfg, opt, group_comm, N)`` returning an object with
+            ``prepare(design) -> (filtered, key, violation)`` and
+            ``evaluate(design) -> Evaluation``.
+        resume: continue from ``outdir/checkpoint.json``.
+        config_key: identifies the configuration; a checkpoint of another one is refused.
+        progress: callback ``progress(message)`` (rank 0).
+        stop_after: stop after this many generations in this call (tests, time budgets).
+
+    Returns:
+        The result (meaningful on rank 0; other ranks get the same broadcast values).
+    """
+    out = Path(outdir)
+    group, color, n_groups = _split(comm, opt.ranks_per_group)
+    ckpt = out / "checkpoint.json"
+    state = None
+    if comm.rank == 0:
+        if resume:
+            if not ckpt.exists():
+                state = CheckpointError(f"--resume: no checkpoint in {out}")
+            else:
+                try:
+                    state = load_checkpoint(ckpt, config_key)
+                except CheckpointError as e:
+                    state = e
+        elif ckpt.exists():
+            state = CheckpointError(f"{out} already holds a run (checkpoint.json): use "
+                                    "--resume to continue it or choose another output folder")
+    state = comm.bcast(state, root=0)
+    if isinstance(state, CheckpointError):
+        raise state
+    stage0 = state["extra"]["stage"] if state else 0
+    known: dict[str, dict] = {}
+    if comm.rank == 0:
+        for path in sorted(out.glob("evaluations-*.jsonl")):
+            known.update(EvaluationLog(path).load())
+    log = EvaluationLog(out / f"evaluations-{color}.jsonl") if group.rank == 0 else None
+    carry = None
+    done_generations = 0
+    ga = None
+    t_start = time.perf_counter()
+    for stage, (N, generations) in enumerate(opt.stages()):
+        if stage < stage0:
+            continue
+        evaluator = evaluator_factory(cfg, opt, group, N)
+        ga = None
+        if comm.rank == 0:
+            if state is not None and state["extra"]["stage"] == stage:
+                ga = GeneticAlgorithm.from_state(state["ga"])  # resume inside this stage
+                state = None
+            else:
+                ga = GeneticAlgorithm(opt.ga_options(stage))
+                seed = None if carry is None else refine_genes(carry, N // 2)
+                ga.initial_population(gene_count(N), seed_genes=seed)
+        while True:
+            go = comm.bcast(ga.generation < generations if comm.rank == 0 else None, root=0)
+            if not go or (stop_after is not None and done_generations >= stop_after):
+                break
+            t0 = time.perf_counter()
+            jobs, keys, todo = None, None, None
+            if comm.rank == 0:
+                genes = ga.ask()
+                designs = [decode(g, N) for g in genes]
+                keys = [evaluator.prepare(d)[1] for d in designs]
+                todo = {}
+                for k, d in zip(keys, designs, strict=True):
+                    if k not in known and k not in todo:
+                        todo[k] = d
+                jobs = list(todo.items())
+            jobs = comm.bcast(jobs, root=0)
+            mine = [(k, d) for i, (k, d) in enumerate(jobs) if i % n_groups == color]
+            results = {}
+            for k, d in mine:
+                ev = evaluator.evaluate(d)
+                rec = {"fitness": ev.fitness, "diagnostics": ev.to_dict()}
+                results[k] = rec
+                if log is not None:
+                    log.append(k, ev.fitness, ev.to_dict())
+            gathered = comm.gather(results if group.rank == 0 else {}, root=0)
+            if comm.rank == 0:
+                for part in gathered:
+                    known.update(part)
+                fit = [known[k]["fitness"] for k in keys]
+                feas = [bool((known[k].get("diagnostics") or {}).get("feasible", True))
+                        for k in keys]
+                entry = ga.tell(fit, feas)
+                best_genes, _ = ga.best()
+                save_checkpoint(ckpt, ga, config_key, {
+                    "stage": stage, "N": N,
+                    "best_genes": "".join(map(str, best_genes.tolist()))})
+                (out / "history.json").write_text(json.dumps(
+                    {"stage": stage, "N": N, "history": ga.history}, indent=1))
+                dt = time.perf_counter() - t0
+                rate = len(jobs) / dt if dt > 0 else float("inf")
+                left = generations - ga.generation
+                if progress:
+                    best_s = "n/a" if entry["best"] is None else f"{entry['best']:.5g}"
+                    mean_s = "n/a" if entry["mean"] is None else f"{entry['mean']:.4g}"
+                    progress(f"stage {stage + 1} ({N}x{N}) generation {ga.generation}/"
+                             f"{generations}: best {best_s}  mean {mean_s}  feasible "
+                             f"{100 * (entry['feasible_fraction'] or 0):.0f}%  "
+                             f"{len(jobs)} new evaluations, {rate:.2f}/s, ETA "
+                             f"{left * dt / 60:.1f} min")
+            done_generations += 1
+        if comm.rank == 0:
+            carry, _ = ga.best()  # seeds the next, refined stage
+        if stop_after is not None and done_generations >= stop_after:
+            break
+    result = None
+    if comm.rank == 0:
+        genes, best = ga.best()
+        N = math.isqrt(8 * len(genes) + 1) - 1  # genes = m(m+1)/2, N = 2m
+        result = OptimizationResult(decode(genes, N), float(best), ga.history,
+                                    int(ga.n_evaluations))
+        if progress:
+            progress(f"best fitness {best:.5g} after {ga.n_evaluations} evaluations in "
+                     f"{time.perf_counter() - t_start:.1f} s")
+    group.Free()
+    return comm.bcast(result, root=0)

@@ -1,0 +1,178 @@
+"""The optimization driver: determinism over ranks, resume, kill -9, refusals, real run."""
+
+import itertools
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import ROOT, run_mpi
+
+from pncdolfinx.geometry.design import decode, gene_count
+from pncdolfinx.optimize.checkpoint import CheckpointError, design_key
+from pncdolfinx.optimize.evaluate import Evaluation
+from pncdolfinx.optimize.run import Optimization, run_optimization
+from pncdolfinx.params import DeviceConfig, ParameterError
+
+
+class HammingEvaluator:
+    """Cheap analytic fitness: pixels differing from a hidden symmetric pattern."""
+
+    def __init__(self, N, delay=0.0):
+        rng = np.random.default_rng(12345)
+        self.target = decode(rng.integers(0, 2, gene_count(N)), N)
+        self.delay = delay
+
+    def prepare(self, design):
+        return design, design_key(design), 0
+
+    def evaluate(self, design):
+        time.sleep(self.delay)
+        return Evaluation(float(np.sum(design != self.target)), True, key=design_key(design))
+
+
+def factory(cfg, opt, group, N):
+    return HammingEvaluator(N)
+
+
+OPT = Optimization(N=8, generations=12, refine_generations=0, population=10, seed=3)
+
+
+def run(tmp, opt=OPT, **kw):
+    from mpi4py import MPI
+
+    return run_optimization(DeviceConfig(), opt, comm=MPI.COMM_WORLD, outdir=tmp,
+                            evaluator_factory=factory, config_key="k", **kw)
+
+
+def test_driver_improves_and_resumes_bit_for_bit(tmp_path):
+    full = run(tmp_path / "a")
+    hist = [h["best"] for h in full.history]
+    assert all(b2 <= b1 for b1, b2 in itertools.pairwise(hist))  # elitism
+    assert hist[-1] < hist[0]
+    part = run(tmp_path / "b", stop_after=5)
+    assert len(part.history) == 5
+    resumed = run(tmp_path / "b", resume=True)
+    assert resumed.history == full.history
+    assert np.array_equal(resumed.best_design, full.best_design)
+    assert json.loads((tmp_path / "b/history.json").read_text())["history"] == full.history
+
+
+def test_refusals(tmp_path):
+    run(tmp_path, stop_after=1)
+    with pytest.raises(CheckpointError, match="already holds a run"):
+        run(tmp_path)
+    from mpi4py import MPI
+
+    with pytest.raises(CheckpointError, match="different configuration"):
+        run_optimization(DeviceConfig(), OPT, comm=MPI.COMM_WORLD, outdir=tmp_path,
+                         evaluator_factory=factory, config_key="other", resume=True)
+    (tmp_path / "checkpoint.json").write_text('{"format": "pncdolfinx.checkp')
+    with pytest.raises(CheckpointError, match="corrupted"):
+        run(tmp_path, resume=True)
+    with pytest.raises(CheckpointError, match="no checkpoint"):
+        run(tmp_path / "empty", resume=True)
+    with pytest.raises(ParameterError, match="Optimization.N = 7"):
+        Optimization(N=7)
+
+
+def test_two_stages_refine_the_best(tmp_path):
+    opt = Optimization(N=4, generations=4, refine_generations=3, population=6, seed=0)
+    res = run(tmp_path, opt)
+    assert res.best_design.shape == (8, 8)
+    hist = json.loads((tmp_path / "history.json").read_text())
+    assert hist["stage"] == 1 and hist["N"] == 8 and len(hist["history"]) == 3
+
+
+SCRIPT = """
+import json, sys, time
+import numpy as np
+from mpi4py import MPI
+sys.path.insert(0, "tests")
+from test_optimize import OPT, factory, run_optimization, HammingEvaluator
+from pncdolfinx.params import DeviceConfig
+import test_optimize
+delay = float(sys.argv[2])
+test_optimize.factory = lambda c, o, g, N: HammingEvaluator(N, delay)
+res = run_optimization(DeviceConfig(), OPT, comm=MPI.COMM_WORLD, outdir=sys.argv[1],
+                       evaluator_factory=test_optimize.factory, config_key="k",
+                       resume=len(sys.argv) > 3)
+if MPI.COMM_WORLD.rank == 0:
+    print(json.dumps({"history": res.history, "best": res.best_design.tolist()}))
+"""
+
+
+@pytest.mark.mpi
+def test_same_history_on_one_and_two_ranks(tmp_path):
+    one = run_mpi(SCRIPT, n=1, args=(str(tmp_path / "1"), "0"))
+    two = run_mpi(SCRIPT, n=2, args=(str(tmp_path / "2"), "0"))
+    assert one == two
+    logs = sorted((tmp_path / "2").glob("evaluations-*.jsonl"))
+    assert len(logs) == 2 and all(p.stat().st_size > 0 for p in logs)  # both groups worked
+
+
+def test_kill_9_then_resume_matches_uninterrupted(tmp_path):
+    ref = run(tmp_path / "ref")
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-c", SCRIPT, str(out), "0.02"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    ckpt = out / "checkpoint.json"
+    deadline = time.time() + 60
+    while time.time() < deadline:
+        if ckpt.exists():
+            try:
+                if json.loads(ckpt.read_text())["generation"] >= 4:
+                    break
+            except (json.JSONDecodeError, KeyError):
+                pass
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    gen_at_kill = json.loads(ckpt.read_text())["generation"]
+    assert gen_at_kill < OPT.generations  # really interrupted
+    resumed = run(out, resume=True)
+    assert resumed.history == ref.history
+    assert np.array_equal(resumed.best_design, ref.best_design)
+
+
+@pytest.mark.slow
+def test_real_optimization_lowers_the_output_energy(tmp_path, mesh_cache):
+    from pncdolfinx.cli import main
+
+    cfg = Path(tmp_path) / "o.toml"
+    cfg.write_text("""
+[waveguide]
+n_rows = 3
+n_cols = 9
+[cavity]
+N = 6
+H = 1
+[pml]
+left = 6
+right = 6
+bottom = 1
+top = 1
+[resolution]
+h_bulk = 0.2
+[optimize]
+polarization = "sh"
+W = 0.5958
+N = 6
+generations = 6
+refine_generations = 0
+population = 8
+seed = 1
+""")
+    out = tmp_path / "out"
+    assert main(["optimize", str(cfg), "-o", str(out), "--cache", str(mesh_cache),
+                 "--no-spectrum"]) == 0
+    hist = json.loads((out / "history.json").read_text())["history"]
+    assert hist[-1]["best"] < hist[0]["population_best"]  # the GA found a better cavity
+    assert hist[-1]["best"] < 1.0  # and it really drops power at the target
+    assert (out / "best_design.png").stat().st_size > 5000
+    assert (out / "history.png").stat().st_size > 5000
