@@ -32,6 +32,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/mesh.py
 	$(PY) benchmarks/bands.py
 	$(PY) benchmarks/harmonic.py
+	$(PY) benchmarks/optimize.py
 
 clean-cache:
 	find meshes -name '*.msh' -delete; find meshes -name '*.json' -delete

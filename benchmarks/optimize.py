@@ -1,0 +1,112 @@
+"""Optimization benchmark: full-evaluator time split and evaluations per second.
+
+1. Time split (filter, mesh, assemble, solve) of the full evaluator for random feasible
+   designs at N = 30 and N = 60 on the default 21a x 14.7a SH drop filter (serial).
+2. Evaluations per second of one GA generation through the MPI driver on 1 and 2 ranks
+   (same configuration, measured in this run by starting the driver under mpiexec).
+
+    .venv/bin/python benchmarks/optimize.py [--small] [--designs 3] [--population 4]
+
+``--small`` uses a 9a x 6.7a device (a quick check of the script itself).
+"""
+
+import argparse
+import dataclasses
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pncdolfinx import _stack  # noqa: F401
+from pncdolfinx.geometry.design import decode, gene_count
+from pncdolfinx.optimize.evaluate import FullEvaluator
+from pncdolfinx.optimize.filters import abuttal_filter, min_width_pixels, min_width_violation
+from pncdolfinx.params import PML, Cavity, DeviceConfig, Waveguide
+
+SMALL = {"waveguide": Waveguide(n_cols=9, n_rows=3), "pml": PML(left=6, right=6, bottom=1,
+                                                               top=1)}
+
+
+def feasible_designs(N: int, n: int, seed: int = 0) -> list[np.ndarray]:
+    rng = np.random.default_rng(seed)
+    out = []
+    while len(out) < n:
+        d = abuttal_filter(decode(rng.integers(0, 2, gene_count(N)), N), fill_enclosed=False)
+        if not min_width_violation(d, min_width_pixels(N)):
+            out.append(d)
+    return out
+
+
+def time_split(cfg: DeviceConfig, n: int, cache: str) -> None:
+    for N in (30, 60):
+        c = dataclasses.replace(cfg, cavity=Cavity(N=N, H=2))
+        t0 = time.perf_counter()
+        ev = FullEvaluator(c, "sh", 0.6263142, cache=cache)
+        setup = time.perf_counter() - t0
+        rows = [ev.evaluate(d) for d in feasible_designs(N, n)]
+        split = {k: np.mean([r.seconds[k] for r in rows]) for k in
+                 ("filter", "mesh", "assemble", "solve")}
+        total = sum(split.values())
+        print(f"N = {N}: set-up (reference) {setup:.1f} s; per candidate {total:.2f} s = "
+              + ", ".join(f"{k} {v:.3f} s" for k, v in split.items())
+              + f"; fitness {[round(r.fitness, 4) for r in rows]}", flush=True)
+
+
+DRIVER = """
+import json, sys, time
+from mpi4py import MPI
+from pncdolfinx.config import load_config, load_study
+from pncdolfinx.cli import main
+t0 = time.perf_counter()
+rc = main(["optimize", sys.argv[1], "-o", sys.argv[2], "--no-spectrum", "--cache", sys.argv[3]])
+if MPI.COMM_WORLD.rank == 0:
+    res = json.load(open(sys.argv[2] + "/result.json"))
+    print("RESULT", json.dumps({"seconds": time.perf_counter() - t0,
+                                "evaluations": res["evaluations"]}))
+"""
+
+
+def eval_rate(small: bool, population: int, cache: str) -> None:
+    toml = [f"[optimize]\nN = 30\ngenerations = 1\nrefine_generations = 0\n"
+            f"population = {population}\n"]
+    if small:
+        toml.append("[waveguide]\nn_cols = 9\nn_rows = 3\n[pml]\nleft = 6\nright = 6\n"
+                    "bottom = 1\ntop = 1\n")
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = Path(tmp) / "b.toml"
+        cfg.write_text("\n".join(toml))
+        mpiexec = str(Path(sys.executable).with_name("mpiexec"))
+        rates = {}
+        for n in (1, 2):
+            out = Path(tmp) / f"o{n}"
+            proc = subprocess.run([mpiexec, "-n", str(n), sys.executable, "-c", DRIVER,
+                                   str(cfg), str(out), cache], capture_output=True, text=True)
+            line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT")]
+            if not line:
+                print(proc.stdout[-2000:], proc.stderr[-2000:])
+                raise SystemExit("driver failed")
+            r = json.loads(line[0][7:])
+            rates[n] = r["evaluations"] / r["seconds"]
+            print(f"{n} rank(s): {r['evaluations']} evaluations in {r['seconds']:.1f} s "
+                  f"(set-up included) = {rates[n]:.3f} evaluations/s", flush=True)
+        print(f"speed-up 2 ranks / 1 rank: {rates[2] / rates[1]:.2f}")
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--small", action="store_true")
+    p.add_argument("--designs", type=int, default=3)
+    p.add_argument("--population", type=int, default=4)
+    args = p.parse_args()
+    cfg = DeviceConfig(**SMALL) if args.small else DeviceConfig()
+    with tempfile.TemporaryDirectory() as cache:
+        time_split(cfg, args.designs, cache)
+        eval_rate(args.small, args.population, cache)
+
+
+if __name__ == "__main__":
+    main()
