@@ -3,8 +3,8 @@
 Runs the configuration ``examples/optimize_sh_drop.toml`` through the same driver as
 ``pnc optimize`` (resumable: rerun with ``--resume`` after an interruption), then reports
 the drop efficiency and Q of the optimized cavity from its spectrum. On 2 cores with
-``mpiexec -n 2`` the default budget (20 x 40 evaluations of the full evaluator) takes
-roughly 40 minutes; ``--generations 3`` makes a quick check.
+``mpiexec -n 2`` the default budget (20 individuals x 20 generations of the full
+evaluator) takes about 20 minutes; ``--generations 3`` makes a quick check.
 
     mpiexec -n 2 .venv/bin/python examples/optimize_sh_drop.py [--generations G] [--resume]
 """

@@ -153,8 +153,14 @@ def cmd_spectrum(args) -> int:
         from pncdolfinx.params import omega_hat_from_W
         from pncdolfinx.resonance import save_field
 
-        dips = [r for r in spec.resonances]
-        W = min(dips, key=lambda r: r.T0).W0 if dips else 0.5 * (sweep.W_min + sweep.W_max)
+        dips = [r for r in spec.resonances if r.kind == "dip"]
+        peaks = [r for r in spec.resonances if r.kind == "peak"]
+        if dips:  # the deepest drop, else the highest raise, else the middle of the range
+            W = min(dips, key=lambda r: r.T0).W0
+        elif peaks:
+            W = max(peaks, key=lambda r: r.T0).W0
+        else:
+            W = 0.5 * (sweep.W_min + sweep.W_max)
         u = model.device.solve(float(omega_hat_from_W(W)))
         save_field(u, model.mesh.layout, out, "field", comm=comm,
                    title=f"{sweep.polarization} |u| at W = {W:.7f}")

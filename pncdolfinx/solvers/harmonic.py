@@ -147,13 +147,9 @@ class HarmonicProblem:
                 continue
             facets = self.dm.facets(group)
             if kind == "clamped":
-                if self.polarization == "sh":
-                    dofs = dolfinx.fem.locate_dofs_topological(self.V, fdim, facets)
-                    bcs.append(dolfinx.fem.dirichletbc(zero, dofs, self.V))
-                else:
-                    dofs = dolfinx.fem.locate_dofs_topological(self.V, fdim, facets)
-                    bcs.append(dolfinx.fem.dirichletbc(np.zeros(2, dtype=PETSc.ScalarType),
-                                                       dofs, self.V))
+                value = zero if self.polarization == "sh" else np.zeros(2, PETSc.ScalarType)
+                dofs = dolfinx.fem.locate_dofs_topological(self.V, fdim, facets)
+                bcs.append(dolfinx.fem.dirichletbc(value, dofs, self.V))
             else:
                 if self.polarization == "sh":
                     raise ParameterError(f"{kind} on {group!r} needs the in-plane problem")
