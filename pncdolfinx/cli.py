@@ -253,22 +253,27 @@ def cmd_optimize(args) -> int:
     opt = load_study(args.config, "optimize")
     if args.generations is not None:
         opt = dataclasses.replace(opt, generations=args.generations)
+    if args.evaluator is not None:
+        opt = dataclasses.replace(opt, evaluator=args.evaluator)
     out = _outdir(args, comm)
     key_blob = json.dumps({"cfg": {k: str(v) for k, v in dataclasses.asdict(
         dataclasses.replace(cfg, cavity=dataclasses.replace(cfg.cavity, design=None))).items()},
         "opt": dataclasses.asdict(opt)}, sort_keys=True, default=str)
     key = hashlib.sha256(key_blob.encode()).hexdigest()[:16]
-    _say(comm, f"optimizing the {cfg.device} cavity ({opt.polarization}, W = {opt.W}, "
+    _say(comm, f"optimizing the {cfg.device} cavity with the {opt.evaluator} evaluator "
+               f"({opt.polarization}, W = {opt.W}, "
                f"{opt.N}x{opt.N} for {opt.generations} generations"
                + (f", then {2 * opt.N}x{2 * opt.N} for {opt.refine_generations}"
                   if opt.refine_generations else "") + f") on {comm.size} rank(s)")
 
     def factory(cfg_, opt_, group, N):
+        from pncdolfinx.optimize.condensed import CondensedEvaluator
         from pncdolfinx.optimize.evaluate import FullEvaluator
 
         c = dataclasses.replace(cfg_, cavity=dataclasses.replace(cfg_.cavity, N=N, design=None))
-        return FullEvaluator(c, opt_.polarization, opt_.W, comm=group, cache=args.cache,
-                             e_star=opt_.e_star)
+        cls = CondensedEvaluator if opt_.evaluator == "condensed" else FullEvaluator
+        return cls(c, opt_.polarization, opt_.W, comm=group, cache=args.cache,
+                   e_star=opt_.e_star)
 
     result = run_optimization(cfg, opt, comm=comm, outdir=out, evaluator_factory=factory,
                               resume=args.resume, config_key=key,
@@ -356,6 +361,8 @@ def _parser() -> argparse.ArgumentParser:
     op.add_argument("--cache", help="mesh cache folder")
     op.add_argument("--resume", action="store_true", help="continue from the checkpoint")
     op.add_argument("--generations", type=int, help="override [optimize] generations")
+    op.add_argument("--evaluator", choices=("condensed", "full"),
+                    help="override [optimize] evaluator (default condensed)")
     op.add_argument("--no-spectrum", action="store_true",
                     help="skip the spectrum and field of the final design")
     op.set_defaults(func=cmd_optimize)

@@ -42,7 +42,7 @@ __all__ = [
 ]
 
 #: Bump when the mesher's output for the same input changes (invalidates the cache).
-MESH_FORMAT = 3
+MESH_FORMAT = 4
 FACET_TAG_OFFSET = 100
 #: Minimum elements around a hole: keeps the curved (P2) boundary area error below 1e-6.
 CIRCLE_ELEMENTS = 64
@@ -256,6 +256,23 @@ def _set_periodic(layout: Layout) -> None:
             gmsh.model.mesh.setPeriodic(1, [hi[0][1]], [c], affine)
 
 
+def _fix_cavity_boundaries(layout: Layout) -> None:
+    """Equal segments of length 1/n along every cavity side (n = boundary_segments)."""
+    import gmsh
+
+    n = layout.boundary_segments
+    for c in layout.cavities:
+        r = c.rect
+        step = (r.x1 - r.x0) / n
+        for _, curve in gmsh.model.getEntities(1):
+            x0, y0, x1, y1 = _bbox(1, curve)
+            on_side = ((abs(x0 - x1) < _TOL and min(abs(x0 - r.x0), abs(x0 - r.x1)) < _TOL)
+                       or (abs(y0 - y1) < _TOL and min(abs(y0 - r.y0), abs(y0 - r.y1)) < _TOL))
+            if on_side and _inside((x0, y0, x1, y1), r):
+                length = max(x1 - x0, y1 - y0)
+                gmsh.model.mesh.setTransfiniteCurve(curve, max(1, round(length / step)) + 1)
+
+
 def build_model(layout: Layout, resolution: Resolution) -> dict[str, dict[str, int]]:
     """Build and mesh the gmsh model of ``layout`` in the current gmsh session.
 
@@ -303,6 +320,8 @@ def build_model(layout: Layout, resolution: Resolution) -> dict[str, dict[str, i
             gmsh.model.addPhysicalGroup(1, facet_groups[name], FACET_TAG_OFFSET + k + 1,
                                         name=name)
     _set_periodic(layout)
+    if layout.boundary_segments:
+        _fix_cavity_boundaries(layout)
     r = float(radii.max()) if len(radii) else 0.25
     _size_fields(layout, resolution, r)
     gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)

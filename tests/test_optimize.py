@@ -168,6 +168,7 @@ generations = 8
 refine_generations = 0
 population = 8
 seed = 2
+evaluator = "full"
 """)
     out = tmp_path / "out"
     assert main(["optimize", str(cfg), "-o", str(out), "--cache", str(mesh_cache),

@@ -10,7 +10,10 @@ All lengths are in units of the lattice constant a. A :class:`Layout` is made of
 - ``cavities``: N x N pixel cells replacing a lattice cell;
 - ``monitors``: named areas (Sigma_out) and ``lines``: named segments (source, Gamma_in,
   Gamma_out);
-- ``periodic``: the axes along which a cell is periodic (unit cells, supercells).
+- ``periodic``: the axes along which a cell is periodic (unit cells, supercells);
+- ``boundary_segments``: when > 0, the sides of every cavity cell are meshed with exactly
+  this many equal segments, so a separately meshed cavity conforms to the rest of the
+  device (the condensed evaluator glues the two along that boundary).
 
 Devices are functions that compose these pieces; the mesher knows only the pieces, so a new
 device is a new layout function, never a new mesher.
@@ -37,6 +40,7 @@ __all__ = [
     "Layout",
     "Rect",
     "Segment",
+    "cavity_cell_alone",
     "drop_filter",
     "homogeneous_strip",
     "layout_from_key",
@@ -218,6 +222,7 @@ class Layout:
     monitors: tuple[tuple[str, Rect], ...] = ()
     lines: tuple[tuple[str, Segment], ...] = ()
     periodic: tuple[str, ...] = ()
+    boundary_segments: int = 0
 
     def __post_init__(self):
         self.validate()
@@ -363,6 +368,7 @@ class Layout:
             "monitors": [(n, r.as_tuple()) for n, r in self.monitors],
             "lines": [(n, s.as_tuple()) for n, s in self.lines],
             "periodic": list(self.periodic),
+            "boundary_segments": self.boundary_segments,
         }
 
 
@@ -382,6 +388,7 @@ def layout_from_key(key: dict) -> Layout:
         tuple((n, Rect(*r)) for n, r in key["monitors"]),
         tuple((n, Segment(*g)) for n, g in key["lines"]),
         tuple(key["periodic"]),
+        int(key.get("boundary_segments", 0)),
     )
 
 
@@ -498,6 +505,12 @@ def drop_filter(
         "drop_filter" if with_cavity else "straight_waveguide", box, interior, (below, above),
         strips, cavities=cavities, monitors=(("sigma_out", sigma),), lines=lines,
     )
+
+
+def cavity_cell_alone(cell: CavityCell, segments: int) -> Layout:
+    """The cavity cell by itself, its sides split into ``segments`` equal parts."""
+    r = cell.rect
+    return Layout("cavity_cell", r, r, (), cavities=(cell,), boundary_segments=segments)
 
 
 def point_defect(lattice: Lattice, cavity: Cavity, *, n_cells: int = 3, pml: int = 2,

@@ -45,6 +45,23 @@ class Evaluation:
         return asdict(self)
 
 
+def reference_energy(cfg: DeviceConfig, polarization: str, W: float, *, comm, cache=None):
+    """E(W) of the reference device (a normal lattice cell in place of the cavity)."""
+    from pncdolfinx.geometry.layouts import drop_filter
+    from pncdolfinx.meshing import create_mesh
+    from pncdolfinx.solvers.harmonic import HarmonicProblem
+
+    omega = float(omega_hat_from_W(W))
+    ref = create_mesh(drop_filter(cfg, with_cavity=False), cfg.resolution, comm, cache=cache)
+    hp = HarmonicProblem(ref, polarization=polarization, lam_hat=cfg.material.lam_hat,
+                         pml=cfg.pml, degree=cfg.resolution.degree)
+    E = hp.area_flux(hp.solve(omega), omega, "sigma_out")
+    if not E > 0:
+        raise ParameterError(f"the reference guide carries no power at W = {W} "
+                             f"(E = {E:.3g}): is W on a guided branch?")
+    return E
+
+
 class Evaluator:
     """Interface: ``evaluate(design) -> Evaluation``; subclasses implement ``_solve``."""
 
@@ -103,10 +120,6 @@ class FullEvaluator(Evaluator):
         super().__init__(cfg, polarization, W, e_star=e_star)
         from mpi4py import MPI
 
-        from pncdolfinx.geometry.layouts import drop_filter
-        from pncdolfinx.meshing import create_mesh
-        from pncdolfinx.solvers.harmonic import HarmonicProblem
-
         self.comm = comm or MPI.COMM_SELF
         self.mesh_cache = cache
         # candidate meshes are used once: keep them out of the cache, in a scratch folder
@@ -115,14 +128,7 @@ class FullEvaluator(Evaluator):
         scratch = tempfile.mkdtemp(prefix="pnc-candidates-") if self.comm.rank == 0 else None
         self.scratch = self.comm.bcast(scratch, root=0)
         self.omega = float(omega_hat_from_W(W))
-        ref = create_mesh(drop_filter(cfg, with_cavity=False), cfg.resolution, self.comm,
-                          cache=cache)
-        hp = HarmonicProblem(ref, polarization=polarization, lam_hat=cfg.material.lam_hat,
-                             pml=cfg.pml, degree=cfg.resolution.degree)
-        self.E_ref = hp.area_flux(hp.solve(self.omega), self.omega, "sigma_out")
-        if not self.E_ref > 0:
-            raise ParameterError(f"the reference guide carries no power at W = {W} "
-                                 f"(E = {self.E_ref:.3g}): is W on a guided branch?")
+        self.E_ref = reference_energy(cfg, polarization, W, comm=self.comm, cache=cache)
 
     def _solve(self, design: np.ndarray, key: str) -> Evaluation:
         from dataclasses import replace

@@ -47,7 +47,9 @@ class Optimization:
         generations: generations of the first stage (1000 in the paper).
         refine_generations: generations of the 2N x 2N stage (2000; 0 skips it).
         e_star: minimum solid width in units of a (a/30).
-        evaluator: ``"full"`` (remesh and solve the whole device).
+        evaluator: ``"condensed"`` (default: the fixed device condensed onto the cavity
+            boundary once per frequency, candidates solve the cavity only) or ``"full"``
+            (remesh and solve the whole device for every candidate).
         ranks_per_group: MPI ranks that evaluate one candidate together.
         population, crossover, mutation, adaptive, elitism, selection, tournament_size,
         crossover_kind, seed: the GA options (:class:`GAOptions`).
@@ -59,7 +61,7 @@ class Optimization:
     generations: int = 1000
     refine_generations: int = 2000
     e_star: float = 1 / 30
-    evaluator: str = "full"
+    evaluator: str = "condensed"
     ranks_per_group: int = 1
     population: int = 20
     crossover: float = 0.9
@@ -82,9 +84,12 @@ class Optimization:
         _whole_cells("Optimization", "refine_generations", self.refine_generations)
         _check("Optimization", "e_star", self.e_star, _finite(self.e_star)
                and 0 < self.e_star < 0.5, "minimum width must lie in (0, a/2)")
-        _check("Optimization", "evaluator", self.evaluator, self.evaluator in ("full",),
-               "available evaluators: 'full'")
+        _check("Optimization", "evaluator", self.evaluator,
+               self.evaluator in ("condensed", "full"), "choose 'condensed' or 'full'")
         _whole_cells("Optimization", "ranks_per_group", self.ranks_per_group, minimum=1)
+        _check("Optimization", "ranks_per_group", self.ranks_per_group,
+               self.evaluator == "full" or self.ranks_per_group == 1,
+               "the condensed evaluator runs on one rank per group")
         self.ga_options(0)  # validates the GA fields
 
     def ga_options(self, stage: int) -> GAOptions:
@@ -247,8 +252,9 @@ def run_optimization(cfg, opt: Optimization, *, comm, outdir, evaluator_factory,
     if comm.rank == 0:
         genes, best = ga.best()
         N = math.isqrt(8 * len(genes) + 1) - 1  # genes = m(m+1)/2, N = 2m
-        result = OptimizationResult(decode(genes, N), float(best), ga.history,
-                                    int(ga.n_evaluations))
+        # the design that was evaluated: the filtered one (islands removed, voids filled)
+        result = OptimizationResult(evaluator.prepare(decode(genes, N))[0], float(best),
+                                    ga.history, int(ga.n_evaluations))
         if progress:
             progress(f"best fitness {best:.5g} after {ga.n_evaluations} evaluations in "
                      f"{time.perf_counter() - t_start:.1f} s")

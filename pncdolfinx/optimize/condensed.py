@@ -1,0 +1,348 @@
+"""Condensed evaluator: the fixed device is solved once, candidates only in the cavity.
+
+For a target frequency the device outside the cavity cell (lattice, waveguide, PML,
+source, monitors) is the same for every candidate. Its mesh is built once with the cavity
+cell left empty and the cell's sides split into ``n = k N`` equal segments; its operator
+A = K - omega^2 M is split into the dofs on the cell boundary (Gamma) and the rest (I), and
+condensed onto Gamma with one MUMPS factorization of A_II:
+
+    S = A_GG - A_GI A_II^-1 A_IG,   g = b_G - A_GI A_II^-1 b_I,
+    u_mon = u0_mon - X_mon u_G      (X = A_II^-1 A_IG, u0 = A_II^-1 b_I)
+
+where "mon" are the dofs the output quantities need (Sigma_out and Gamma_out). A candidate
+then costs a gmsh mesh of the cavity cell alone (same boundary segments, so it conforms),
+its assembly and one small sparse solve of
+
+    [A_CC       A_CG P        ] [u_C]   [0]
+    [P^T A_GC   P^T A_GG P + S] [u_G] = [g]
+
+(MUMPS, whose multifrontal ordering keeps the dense S block as its last front). This is
+algebraically the finite-element system of the exterior mesh glued to the cavity mesh, so
+the results equal a full solve of that glued mesh to round-off
+(:meth:`CondensedEvaluator.glued_solve` does that full solve, for checks). The
+precomputation is cached per (layout, frequency, resolution, material, PML) as an NPZ file
+in the mesh cache, so a resumed run does not redo it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
+
+from pncdolfinx.optimize.evaluate import Evaluation, Evaluator, reference_energy
+from pncdolfinx.params import DeviceConfig, ParameterError, omega_hat_from_W
+
+__all__ = ["CondensedEvaluator"]
+
+_PRECOMPUTE_FORMAT = 1
+
+
+def _to_scipy(A) -> sp.csr_matrix:
+    indptr, indices, data = A.getValuesCSR()
+    n = A.getSize()
+    return sp.csr_matrix((data, indices, indptr), shape=n)
+
+
+def _boundary_mask(coords: np.ndarray, rect, tol: float = 1e-9) -> np.ndarray:
+    x, y = coords[:, 0], coords[:, 1]
+    inside = (x > rect.x0 - tol) & (x < rect.x1 + tol) & (y > rect.y0 - tol) & (y < rect.y1 + tol)
+    on = (np.abs(x - rect.x0) < tol) | (np.abs(x - rect.x1) < tol) | (
+        np.abs(y - rect.y0) < tol) | (np.abs(y - rect.y1) < tol)
+    return inside & on
+
+
+def _scalar_dofs(V) -> tuple[np.ndarray, int]:
+    """Coordinates of every scalar dof (node-major, component-minor) and the block size."""
+    bs = V.dofmap.index_map_bs
+    xyz = V.tabulate_dof_coordinates()[:, :2]
+    return np.repeat(xyz, bs, axis=0), bs
+
+
+class CondensedEvaluator(Evaluator):
+    """Exterior condensed onto the cavity boundary; candidates solve the cavity only.
+
+    Args:
+        cfg: device configuration (its cavity gives N, H and the column).
+        polarization: ``"sh"`` or ``"inplane"``.
+        W: target normalized frequency.
+        comm: must be a one-rank communicator (each evaluation group holds its own copy).
+        cache: mesh cache folder; the precomputation is cached there too.
+        e_star: minimum solid width in units of a.
+        segments_per_pixel: boundary segments per pixel side (k in n = k N).
+    """
+
+    def __init__(self, cfg: DeviceConfig, polarization: str, W: float, *, comm=None,
+                 cache=None, e_star: float = 1 / 30, segments_per_pixel: int = 1):
+        super().__init__(cfg, polarization, W, e_star=e_star)
+        from mpi4py import MPI
+
+        from pncdolfinx.meshing import cache_dir
+
+        self.comm = comm or MPI.COMM_SELF
+        if self.comm.size != 1:
+            raise ParameterError("the condensed evaluator runs on one rank per evaluation "
+                                 "group (Optimization.ranks_per_group = 1)")
+        self.mesh_cache = cache
+        self.omega = float(omega_hat_from_W(W))
+        self.N = cfg.cavity.N
+        self.n_seg = int(segments_per_pixel) * self.N
+        t0 = time.perf_counter()
+        self.E_ref = reference_energy(cfg, polarization, W, comm=self.comm, cache=cache)
+        self._build_exterior()
+        folder = cache_dir(cache)
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / f"condensed-{self._key()}.npz"
+        if path.exists():
+            self._load(path)
+            self.precompute_info = {"cached": True}
+        else:
+            self._precompute()
+            self._save(path)
+            self.precompute_info = {"cached": False}
+        self.precompute_info["seconds"] = time.perf_counter() - t0
+        import tempfile
+
+        self.scratch = tempfile.mkdtemp(prefix="pnc-cavities-")
+
+    # ------------------------------------------------------------------ exterior
+    def _build_exterior(self) -> None:
+        from pncdolfinx.meshing import create_mesh
+        from pncdolfinx.solvers.harmonic import HarmonicProblem
+
+        empty = replace(self.cfg, cavity=replace(self.cfg.cavity,
+                                                 design=np.zeros((self.N, self.N))))
+        self.ext_layout = replace(empty.layout(), boundary_segments=self.n_seg)
+        self.cell = self.ext_layout.cavities[0]
+        dm = create_mesh(self.ext_layout, self.cfg.resolution, self.comm, cache=self.mesh_cache)
+        self.ext = HarmonicProblem(dm, polarization=self.polarization,
+                                   lam_hat=self.cfg.material.lam_hat, pml=self.cfg.pml,
+                                   degree=self.cfg.resolution.degree)
+        coords, self.bs = _scalar_dofs(self.ext.V)
+        gamma = np.flatnonzero(_boundary_mask(coords, self.cell.rect))
+        self.gamma = gamma
+        self.gamma_coords = coords[gamma]
+        self.gamma_comp = gamma % self.bs
+        self.n_ext = len(coords)
+        self.monitor, self.B_E, self.B_out, self.S_area = self._monitors()
+
+    def _monitors(self):
+        """Dofs the outputs need, and their sesquilinear forms restricted to them."""
+        import dolfinx.fem
+        import dolfinx.fem.petsc
+        import ufl
+
+        from pncdolfinx.physics.elastic import inplane_stress, sh_stress
+
+        hp, dm = self.ext, self.ext.dm
+        u, v = ufl.TrialFunction(hp.V), ufl.TestFunction(hp.V)
+        if self.polarization == "sh":
+            sx = sh_stress(u)[0]  # sigma_xz
+        else:
+            s = inplane_stress(u, hp.lam)
+            sx = ufl.as_vector([s[0, 0], s[1, 0]])  # sigma_ix
+        bf = ufl.inner(sx, v)  # b(u, v) = sigma_x(u) . conj(v): <P_x> = -(w/2) Im b(u, u)
+        dx = dm.measure("dx")(dm.cell_groups["sigma_out"])
+        dS = dm.measure("dS")(dm.facet_groups["gamma_out"])
+        B_E = _to_scipy(_assembled(bf * dx))
+        B_out = _to_scipy(_assembled(ufl.avg(bf) * dS))
+        one = dolfinx.fem.Constant(dm.mesh, dolfinx.default_scalar_type(1.0))
+        area = float(np.real(dolfinx.fem.assemble_scalar(dolfinx.fem.form(one * dx))))
+        rows = np.unique(np.concatenate([sp.find(B_E)[0], sp.find(B_E)[1],
+                                         sp.find(B_out)[0], sp.find(B_out)[1]]))
+        if np.intersect1d(rows, self.gamma).size:
+            raise ParameterError("Sigma_out or Gamma_out touches the cavity cell: the "
+                                 "condensed evaluator needs them apart")
+        return rows, B_E[rows][:, rows], B_out[rows][:, rows], area
+
+    def _key(self) -> str:
+        blob = json.dumps({"layout": self.ext_layout.key(), "res": asdict(self.cfg.resolution),
+                           "mat": asdict(self.cfg.material), "pml": asdict(self.cfg.pml),
+                           "pol": self.polarization, "W": self.W, "format": _PRECOMPUTE_FORMAT},
+                          sort_keys=True, default=float)
+        return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+    def _precompute(self, chunk: int = 64) -> None:
+        from petsc4py import PETSc
+
+        A = _to_scipy(self.ext.operator(self.omega)).tocsr()
+        b = self.ext.b.array.copy()
+        interior = np.setdiff1d(np.arange(self.n_ext), self.gamma)
+        A_II = A[interior][:, interior].tocsr()
+        A_IG = A[interior][:, self.gamma].tocsc()
+        A_GI = A[self.gamma][:, interior].tocsr()
+        A_GG = A[self.gamma][:, self.gamma].toarray()
+        M = PETSc.Mat().createAIJ(size=A_II.shape, csr=(A_II.indptr, A_II.indices,
+                                                         A_II.data), comm=PETSc.COMM_SELF)
+        M.assemble()
+        ksp = PETSc.KSP().create(PETSc.COMM_SELF)
+        ksp.setOperators(M)
+        ksp.setType("preonly")
+        ksp.getPC().setType("lu")
+        ksp.getPC().setFactorSolverType("mumps")
+        ksp.setUp()
+        pos = np.full(self.n_ext, -1)
+        pos[interior] = np.arange(len(interior))
+        mon_i = pos[self.monitor]
+        x, rhs = M.createVecRight(), M.createVecLeft()
+        rhs.array[:] = b[interior]
+        ksp.solve(rhs, x)
+        u0 = x.array.copy()
+        nG = len(self.gamma)
+        X_mon = np.zeros((len(self.monitor), nG), dtype=complex)
+        AGI_X = np.zeros((nG, nG), dtype=complex)
+        for start in range(0, nG, chunk):
+            cols = slice(start, min(start + chunk, nG))
+            Bd = A_IG[:, cols].toarray()
+            Bm = PETSc.Mat().createDense(Bd.shape, array=np.asfortranarray(Bd),
+                                         comm=PETSc.COMM_SELF)
+            Xm = PETSc.Mat().createDense(Bd.shape, comm=PETSc.COMM_SELF)
+            Xm.setUp()
+            ksp.matSolve(Bm, Xm)
+            Xd = Xm.getDenseArray()
+            X_mon[:, cols] = Xd[mon_i]
+            AGI_X[:, cols] = A_GI @ Xd
+            Bm.destroy()
+            Xm.destroy()
+        self.S = A_GG - AGI_X
+        self.g = b[self.gamma] - A_GI @ u0
+        self.u0_mon = u0[mon_i]
+        self.X_mon = X_mon
+        ksp.destroy()
+        M.destroy()
+
+    def _save(self, path: Path) -> None:
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez(tmp, S=self.S, g=self.g, u0_mon=self.u0_mon, X_mon=self.X_mon)
+        tmp.replace(path)
+
+    def _load(self, path: Path) -> None:
+        d = np.load(path)
+        self.S, self.g, self.u0_mon, self.X_mon = d["S"], d["g"], d["u0_mon"], d["X_mon"]
+
+    # ------------------------------------------------------------------ candidates
+    def _cavity_system(self, design: np.ndarray):
+        """Cavity operator, its boundary dofs' positions in Gamma, and its interior dofs."""
+        import dolfinx.fem
+        import ufl
+
+        from pncdolfinx.geometry.layouts import CavityCell, cavity_cell_alone
+        from pncdolfinx.meshing import create_mesh
+        from pncdolfinx.physics.elastic import inplane_forms, sh_forms
+
+        cell = CavityCell("cavity", self.cell.x0, self.cell.y0, design)
+        dm = create_mesh(cavity_cell_alone(cell, self.n_seg), self.cfg.resolution, self.comm,
+                         cache=self.scratch)
+        Path(dm.path).unlink(missing_ok=True)
+        Path(dm.path).with_suffix(".json").unlink(missing_ok=True)
+        shape = () if self.polarization == "sh" else (2,)
+        V = dolfinx.fem.functionspace(dm.mesh, ("Lagrange", self.cfg.resolution.degree, shape))
+        u, v = ufl.TrialFunction(V), ufl.TestFunction(V)
+        dx = ufl.dx(domain=dm.mesh)
+        if self.polarization == "sh":
+            k, m = sh_forms(u, v, 1.0, 1.0, dx)
+        else:
+            k, m = inplane_forms(u, v, self.cfg.material.lam_hat, 1.0, 1.0, dx)
+        K = dolfinx.fem.assemble_matrix(dolfinx.fem.form(k)).to_scipy()
+        Mm = dolfinx.fem.assemble_matrix(dolfinx.fem.form(m)).to_scipy()
+        A = (K - self.omega**2 * Mm).tocsr()
+        coords, bs = _scalar_dofs(V)
+        bnd = np.flatnonzero(_boundary_mask(coords, self.cell.rect))
+        tree = cKDTree(self.gamma_coords)
+        # match node by coordinates, then component
+        dist, idx = tree.query(coords[bnd], k=bs)
+        idx = np.atleast_2d(idx.reshape(len(bnd), -1))
+        dist = np.atleast_2d(dist.reshape(len(bnd), -1))
+        comp = bnd % bs
+        match = np.full(len(bnd), -1)
+        for j in range(idx.shape[1]):
+            ok = (dist[:, j] < 1e-9) & (self.gamma_comp[idx[:, j]] == comp) & (match < 0)
+            match[ok] = idx[ok, j]
+        if (match < 0).any():
+            raise RuntimeError("the cavity mesh does not conform to the exterior on the cell "
+                               "boundary")
+        inner = np.setdiff1d(np.arange(len(coords)), bnd)
+        return A, bnd, match, inner
+
+    def _solve(self, design: np.ndarray, key: str) -> Evaluation:
+        t0 = time.perf_counter()
+        A, bnd, match, inner = self._cavity_system(design)
+        t1 = time.perf_counter()
+        nG = len(self.gamma)
+        P = sp.csr_matrix((np.ones(len(bnd)), (np.arange(len(bnd)), match)),
+                          shape=(len(bnd), nG))
+        A_CC = A[inner][:, inner]
+        A_CB = A[inner][:, bnd] @ P
+        A_BB = P.T @ A[bnd][:, bnd] @ P
+        if getattr(self, "_S_sparse", None) is None:
+            self._S_sparse = sp.csr_matrix(self.S)  # converted once, reused per candidate
+        system = sp.bmat([[A_CC, A_CB], [A_CB.T, A_BB + self._S_sparse]], format="csr")
+        rhs = np.concatenate([np.zeros(len(inner), dtype=complex), self.g])
+        u_G = _mumps_solve(system, rhs)[len(inner):]  # the dense S block is MUMPS's root front
+        t2 = time.perf_counter()
+        E, phi_out = self._outputs(self.u0_mon - self.X_mon @ u_G)
+        return Evaluation(E / self.E_ref, True, E=E, key=key,
+                          seconds={"mesh_assemble": t1 - t0, "solve": t2 - t1,
+                                   "phi_out": phi_out})
+
+    def _outputs(self, u_mon: np.ndarray) -> tuple[float, float]:
+        """E (Sigma_out mean flux) and the Gamma_out line flux from the monitor dofs."""
+        e = -0.5 * self.omega * np.imag(np.conj(u_mon) @ (self.B_E @ u_mon)) / self.S_area
+        p = -0.5 * self.omega * np.imag(np.conj(u_mon) @ (self.B_out @ u_mon))
+        return float(e), float(p)
+
+    # ------------------------------------------------------------------ checks
+    def glued_solve(self, design: np.ndarray) -> tuple[float, float]:
+        """E and Phi_out from a direct solve of the exterior glued to the cavity mesh."""
+        A_c, bnd, match, inner = self._cavity_system(design)
+        A_e = _to_scipy(self.ext.operator(self.omega))
+        n_e, n_c = self.n_ext, len(inner)
+        glob_b = self.gamma[match]  # exterior dof of every cavity boundary dof
+        # cavity dof -> glued index: boundary dofs share the exterior's, interior ones follow
+        where = np.empty(A_c.shape[0], dtype=int)
+        where[bnd] = glob_b
+        where[inner] = n_e + np.arange(n_c)
+        Ac = A_c.tocoo()
+        glued = sp.csr_matrix((Ac.data, (where[Ac.row], where[Ac.col])),
+                              shape=(n_e + n_c, n_e + n_c))
+        Ae = A_e.tocoo()
+        glued = glued + sp.csr_matrix((Ae.data, (Ae.row, Ae.col)), shape=glued.shape)
+        rhs = np.concatenate([self.ext.b.array, np.zeros(n_c, dtype=complex)])
+        u = _mumps_solve(glued.tocsr(), rhs)
+        return self._outputs(u[self.monitor])
+
+
+def _mumps_solve(A: sp.csr_matrix, b: np.ndarray) -> np.ndarray:
+    """Direct sparse solve with MUMPS (serial)."""
+    from petsc4py import PETSc
+
+    M = PETSc.Mat().createAIJ(size=A.shape, csr=(A.indptr, A.indices, A.data),
+                              comm=PETSc.COMM_SELF)
+    M.assemble()
+    ksp = PETSc.KSP().create(PETSc.COMM_SELF)
+    ksp.setOperators(M)
+    ksp.setType("preonly")
+    ksp.getPC().setType("lu")
+    ksp.getPC().setFactorSolverType("mumps")
+    x, r = M.createVecRight(), M.createVecLeft()
+    r.array[:] = b
+    ksp.solve(r, x)
+    out = x.array.copy()
+    ksp.destroy()
+    M.destroy()
+    return out
+
+
+def _assembled(form):
+    import dolfinx.fem
+    import dolfinx.fem.petsc
+
+    A = dolfinx.fem.petsc.assemble_matrix(dolfinx.fem.form(form))
+    A.assemble()
+    return A

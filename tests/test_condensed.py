@@ -1,0 +1,104 @@
+"""Condensed evaluator: exact against the glued full solve, close to the remesh-everything
+evaluator, cached precomputation, and a GA run that uses it."""
+
+import itertools
+import json
+
+import numpy as np
+import pytest
+
+from pncdolfinx.geometry import design as dz
+from pncdolfinx.optimize.condensed import CondensedEvaluator
+from pncdolfinx.optimize.evaluate import FullEvaluator
+from pncdolfinx.optimize.filters import abuttal_filter, min_width_pixels, min_width_violation
+from pncdolfinx.params import PML, Cavity, DeviceConfig, Resolution, Waveguide
+
+W = {"sh": 0.5958, "inplane": 0.5243}
+
+
+def cfg(N, h=0.2):
+    return DeviceConfig(waveguide=Waveguide(n_cols=9, n_rows=3), cavity=Cavity(N=N, H=1),
+                        pml=PML(left=6, right=6, bottom=1, top=1),
+                        resolution=Resolution(h_bulk=h))
+
+
+def feasible(N, n, seed):
+    rng = np.random.default_rng(seed)
+    out = []
+    while len(out) < n:
+        d = abuttal_filter(dz.decode(rng.integers(0, 2, dz.gene_count(N)), N),
+                           fill_enclosed=False)
+        if not min_width_violation(d, min_width_pixels(N)):
+            out.append(d)
+    return out
+
+
+@pytest.mark.parametrize("pol", ["sh", "inplane"])
+@pytest.mark.parametrize("N", [30, 60])
+def test_condensed_equals_glued_full_solve(pol, N, mesh_cache):
+    ev = CondensedEvaluator(cfg(N), pol, W[pol], cache=mesh_cache)
+    for d in [*feasible(N, 2, seed=N), np.ones((N, N), dtype=np.int8)]:
+        res = ev.evaluate(d)
+        E, phi_out = ev.glued_solve(d)
+        assert res.E == pytest.approx(E, rel=1e-8)
+        assert res.seconds["phi_out"] == pytest.approx(phi_out, rel=1e-8)
+        assert res.fitness == pytest.approx(E / ev.E_ref, rel=1e-8)
+
+
+def test_precomputation_is_cached(mesh_cache):
+    a = CondensedEvaluator(cfg(30), "sh", W["sh"], cache=mesh_cache)
+    b = CondensedEvaluator(cfg(30), "sh", W["sh"], cache=mesh_cache)
+    assert b.precompute_info["cached"]
+    assert np.array_equal(a.S, b.S) and np.array_equal(a.X_mon, b.X_mon)
+    c = CondensedEvaluator(cfg(30), "sh", W["sh"] * 1.001, cache=mesh_cache)
+    assert not c.precompute_info["cached"]  # another frequency: another precomputation
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("pol", ["sh", "inplane"])
+def test_condensed_agrees_with_the_remesh_everything_evaluator(pol, mesh_cache):
+    """Different meshes of the same device: the gap closes under refinement."""
+    diffs = []
+    d = feasible(30, 1, seed=5)[0]
+    for h in (0.2, 0.1):
+        c = CondensedEvaluator(cfg(30, h), pol, W[pol], cache=mesh_cache).evaluate(d)
+        f = FullEvaluator(cfg(30, h), pol, W[pol], cache=mesh_cache).evaluate(d)
+        diffs.append(abs(c.fitness - f.fitness) / abs(f.fitness))
+    assert diffs[1] < diffs[0] or diffs[1] < 1e-4, diffs
+    assert diffs[1] < 0.02, diffs
+
+
+def test_ga_with_the_condensed_evaluator(tmp_path, mesh_cache):
+    from pncdolfinx.cli import main
+
+    cfg_file = tmp_path / "o.toml"
+    cfg_file.write_text("""
+[waveguide]
+n_rows = 3
+n_cols = 9
+[cavity]
+N = 8
+H = 1
+[pml]
+left = 6
+right = 6
+bottom = 1
+top = 1
+[resolution]
+h_bulk = 0.2
+[optimize]
+W = 0.5958
+N = 8
+generations = 6
+refine_generations = 0
+population = 8
+seed = 2
+""")
+    out = tmp_path / "out"
+    assert main(["optimize", str(cfg_file), "-o", str(out), "--cache", str(mesh_cache),
+                 "--no-spectrum"]) == 0
+    hist = json.loads((out / "history.json").read_text())["history"]
+    assert all(b["best"] <= a["best"] for a, b in itertools.pairwise(hist))
+    logs = list(out.glob("evaluations-*.jsonl"))
+    rec = json.loads(logs[0].read_text().splitlines()[0])
+    assert "mesh_assemble" in rec["diagnostics"]["seconds"]  # the condensed evaluator ran
