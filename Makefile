@@ -33,6 +33,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bands.py
 	$(PY) benchmarks/harmonic.py
 	$(PY) benchmarks/optimize.py
+	$(PY) benchmarks/evaluator.py
 
 clean-cache:
 	find meshes -name '*.msh' -delete; find meshes -name '*.json' -delete

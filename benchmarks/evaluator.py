@@ -19,7 +19,7 @@ import time
 import numpy as np
 
 from pncdolfinx import _stack  # noqa: F401
-from pncdolfinx.geometry.design import decode, gene_count
+from pncdolfinx.geometry.design import decode, gene_count, refine
 from pncdolfinx.optimize.condensed import CondensedEvaluator
 from pncdolfinx.optimize.evaluate import FullEvaluator
 from pncdolfinx.optimize.filters import abuttal_filter, min_width_pixels, min_width_violation
@@ -33,6 +33,8 @@ def rss_mib() -> float:
 
 
 def designs(N: int, n: int, seed: int = 1) -> list[np.ndarray]:
+    if N > 30:  # random fine designs are never wide enough: refine feasible coarse ones
+        return [refine(d, N // 30) for d in designs(30, n, seed)]
     rng = np.random.default_rng(seed)
     out = []
     while len(out) < n:

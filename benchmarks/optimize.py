@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from pncdolfinx import _stack  # noqa: F401
-from pncdolfinx.geometry.design import decode, gene_count
+from pncdolfinx.geometry.design import decode, gene_count, refine
 from pncdolfinx.optimize.evaluate import FullEvaluator
 from pncdolfinx.optimize.filters import abuttal_filter, min_width_pixels, min_width_violation
 from pncdolfinx.params import PML, Cavity, DeviceConfig, Waveguide
@@ -32,6 +32,8 @@ SMALL = {"waveguide": Waveguide(n_cols=9, n_rows=3), "pml": PML(left=6, right=6,
 
 
 def feasible_designs(N: int, n: int, seed: int = 0) -> list[np.ndarray]:
+    if N > 30:  # random fine designs are never wide enough: refine feasible coarse ones
+        return [refine(d, N // 30) for d in feasible_designs(30, n, seed)]
     rng = np.random.default_rng(seed)
     out = []
     while len(out) < n:

@@ -1,10 +1,10 @@
 """GA optimization of an SH drop filter at the paper's W = 0.6263142, H = 2a (Fig. 3b).
 
-Runs the configuration ``examples/optimize_sh_drop.toml`` through the same driver as
-``pnc optimize`` (resumable: rerun with ``--resume`` after an interruption), then reports
-the drop efficiency and Q of the optimized cavity from its spectrum. On 2 cores with
-``mpiexec -n 2`` the default budget (20 individuals x 20 generations of the full
-evaluator) takes about 20 minutes; ``--generations 3`` makes a quick check.
+Runs the configuration ``examples/optimize_sh_drop.toml`` (the paper's 21a x 14.7a device,
+30 x 30 cavity, 20 individuals x 300 generations, condensed evaluator) through the same
+driver as ``pnc optimize`` (resumable: rerun with ``--resume`` after an interruption), then
+reports the drop efficiency and Q of the optimized cavity from its spectrum. On 2 cores with
+``mpiexec -n 2`` it takes about 15 minutes; ``--generations 3`` makes a quick check.
 
     mpiexec -n 2 .venv/bin/python examples/optimize_sh_drop.py [--generations G] [--resume]
 """

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from pncdolfinx.geometry import design as dz
+from pncdolfinx.geometry.design import refine
 from pncdolfinx.optimize.condensed import CondensedEvaluator
 from pncdolfinx.optimize.evaluate import FullEvaluator
 from pncdolfinx.optimize.filters import abuttal_filter, min_width_pixels, min_width_violation
@@ -23,6 +24,8 @@ def cfg(N, h=0.2):
 
 
 def feasible(N, n, seed):
+    if N > 30:  # random fine designs are never wide enough: refine feasible coarse ones
+        return [refine(d, N // 30) for d in feasible(30, n, seed)]
     rng = np.random.default_rng(seed)
     out = []
     while len(out) < n:
