@@ -3,6 +3,7 @@ evaluator, cached precomputation, and a GA run that uses it."""
 
 import itertools
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -60,15 +61,19 @@ def test_precomputation_is_cached(mesh_cache):
 @pytest.mark.slow
 @pytest.mark.parametrize("pol", ["sh", "inplane"])
 def test_condensed_agrees_with_the_remesh_everything_evaluator(pol, mesh_cache):
-    """Different meshes of the same device: the gap closes under refinement."""
-    diffs = []
+    """Two different meshes of the same device at the same resolution: their difference is
+    below the discretisation error, measured as the full evaluator's change when the whole
+    mesh (bulk and cavity) is refined twice."""
     d = feasible(30, 1, seed=5)[0]
-    for h in (0.2, 0.1):
-        c = CondensedEvaluator(cfg(30, h), pol, W[pol], cache=mesh_cache).evaluate(d)
-        f = FullEvaluator(cfg(30, h), pol, W[pol], cache=mesh_cache).evaluate(d)
-        diffs.append(abs(c.fitness - f.fitness) / abs(f.fitness))
-    assert diffs[1] < diffs[0] or diffs[1] < 1e-4, diffs
-    assert diffs[1] < 0.02, diffs
+    c = CondensedEvaluator(cfg(30), pol, W[pol], cache=mesh_cache).evaluate(d)
+    f = FullEvaluator(cfg(30), pol, W[pol], cache=mesh_cache).evaluate(d)
+    fine = replace(cfg(30, 0.1), resolution=Resolution(h_bulk=0.1, h_cavity=1 / 60))
+    f_fine = FullEvaluator(fine, pol, W[pol], cache=mesh_cache).evaluate(d)
+    diff = abs(c.fitness - f.fitness) / abs(f.fitness)
+    err = abs(f_fine.fitness - f.fitness) / abs(f.fitness)  # discretisation error estimate
+    # measured: SH diff 9.5e-6 (err 2.0e-6), P diff 4.6e-3 (err larger); 1e-4 is far below
+    # the 0.2% accuracy of the fluxes at this resolution
+    assert diff < max(3 * err, 1e-4), (c.fitness, f.fitness, f_fine.fitness)
 
 
 def test_ga_with_the_condensed_evaluator(tmp_path, mesh_cache):
