@@ -16,13 +16,10 @@ import resource
 import tempfile
 import time
 
-import numpy as np
-
 from pncdolfinx import _stack  # noqa: F401
-from pncdolfinx.geometry.design import decode, gene_count, refine
 from pncdolfinx.optimize.condensed import CondensedEvaluator
 from pncdolfinx.optimize.evaluate import FullEvaluator
-from pncdolfinx.optimize.filters import abuttal_filter, min_width_pixels, min_width_violation
+from pncdolfinx.optimize.filters import random_feasible_designs
 from pncdolfinx.params import PML, Cavity, DeviceConfig, Waveguide
 
 TARGET = {"sh": 0.6263142, "inplane": 0.5243017}
@@ -30,18 +27,6 @@ TARGET = {"sh": 0.6263142, "inplane": 0.5243017}
 
 def rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-
-
-def designs(N: int, n: int, seed: int = 1) -> list[np.ndarray]:
-    if N > 30:  # random fine designs are never wide enough: refine feasible coarse ones
-        return [refine(d, N // 30) for d in designs(30, n, seed)]
-    rng = np.random.default_rng(seed)
-    out = []
-    while len(out) < n:
-        d = abuttal_filter(decode(rng.integers(0, 2, gene_count(N)), N), fill_enclosed=False)
-        if not min_width_violation(d, min_width_pixels(N)):
-            out.append(d)
-    return out
 
 
 def main() -> None:
@@ -66,7 +51,7 @@ def main() -> None:
                 ce = CondensedEvaluator(cfg, pol, W, cache=cache)
                 pre = time.perf_counter() - t0
                 m1 = rss_mib()
-                ds = designs(N, args.designs)
+                ds = random_feasible_designs(N, args.designs, seed=1)
                 t0 = time.perf_counter()
                 cond = [ce.evaluate(d) for d in ds]
                 tc = (time.perf_counter() - t0) / len(ds)

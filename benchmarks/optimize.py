@@ -22,25 +22,12 @@ from pathlib import Path
 import numpy as np
 
 from pncdolfinx import _stack  # noqa: F401
-from pncdolfinx.geometry.design import decode, gene_count, refine
 from pncdolfinx.optimize.evaluate import FullEvaluator
-from pncdolfinx.optimize.filters import abuttal_filter, min_width_pixels, min_width_violation
+from pncdolfinx.optimize.filters import random_feasible_designs
 from pncdolfinx.params import PML, Cavity, DeviceConfig, Waveguide
 
 SMALL = {"waveguide": Waveguide(n_cols=9, n_rows=3), "pml": PML(left=6, right=6, bottom=1,
                                                                top=1)}
-
-
-def feasible_designs(N: int, n: int, seed: int = 0) -> list[np.ndarray]:
-    if N > 30:  # random fine designs are never wide enough: refine feasible coarse ones
-        return [refine(d, N // 30) for d in feasible_designs(30, n, seed)]
-    rng = np.random.default_rng(seed)
-    out = []
-    while len(out) < n:
-        d = abuttal_filter(decode(rng.integers(0, 2, gene_count(N)), N), fill_enclosed=False)
-        if not min_width_violation(d, min_width_pixels(N)):
-            out.append(d)
-    return out
 
 
 def time_split(cfg: DeviceConfig, n: int, cache: str) -> None:
@@ -49,7 +36,7 @@ def time_split(cfg: DeviceConfig, n: int, cache: str) -> None:
         t0 = time.perf_counter()
         ev = FullEvaluator(c, "sh", 0.6263142, cache=cache)
         setup = time.perf_counter() - t0
-        rows = [ev.evaluate(d) for d in feasible_designs(N, n)]
+        rows = [ev.evaluate(d) for d in random_feasible_designs(N, n)]
         split = {k: np.mean([r.seconds[k] for r in rows]) for k in
                  ("filter", "mesh", "assemble", "solve")}
         total = sum(split.values())

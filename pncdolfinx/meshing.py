@@ -112,6 +112,23 @@ def _size_points(layout: Layout) -> tuple[np.ndarray, np.ndarray]:
     return np.unique(np.round(full, 9), axis=0), np.unique(np.round(half, 9), axis=0)
 
 
+def _threshold(pts: np.ndarray, h_min: float, h_max: float, d_min: float,
+               d_max: float) -> int:
+    """Size h_min within d_min of the points, growing linearly to h_max at d_max."""
+    import gmsh
+
+    field_ = gmsh.model.mesh.field
+    dist = field_.add("Distance")
+    field_.setNumbers(dist, "PointsList", _add_points(pts))
+    thr = field_.add("Threshold")
+    field_.setNumber(thr, "InField", dist)
+    field_.setNumber(thr, "SizeMin", h_min)
+    field_.setNumber(thr, "SizeMax", h_max)
+    field_.setNumber(thr, "DistMin", d_min)
+    field_.setNumber(thr, "DistMax", d_max)
+    return thr
+
+
 def _size_fields(layout: Layout, res: Resolution, r: float) -> None:
     import gmsh
 
@@ -124,29 +141,14 @@ def _size_fields(layout: Layout, res: Resolution, r: float) -> None:
         if not len(pts):
             continue
         h = min(res.h_bulk, width / res.ligament_elements)
-        dist = field_.add("Distance")
-        field_.setNumbers(dist, "PointsList", _add_points(pts))
-        thr = field_.add("Threshold")
-        field_.setNumber(thr, "InField", dist)
-        field_.setNumber(thr, "SizeMin", h)
-        field_.setNumber(thr, "SizeMax", res.h_bulk)
-        field_.setNumber(thr, "DistMin", 0.5 * neck)
-        field_.setNumber(thr, "DistMax", 0.5 * neck + 4.0 * (res.h_bulk - h) + 1e-3)
-        fields.append(thr)
+        fields.append(_threshold(pts, h, res.h_bulk, 0.5 * neck,
+                                 0.5 * neck + 4.0 * (res.h_bulk - h) + 1e-3))
     if layout.lines:  # flux lines: stresses on them converge as h^p, so halve h there
         h = 0.5 * res.h_bulk
         pts = np.concatenate([np.linspace([g.x0, g.y0], [g.x1, g.y1],
                                           max(2, int(np.ceil(g.length / (0.5 * h))) + 1))
                               for _, g in layout.lines])
-        dist = field_.add("Distance")
-        field_.setNumbers(dist, "PointsList", _add_points(pts))
-        thr = field_.add("Threshold")
-        field_.setNumber(thr, "InField", dist)
-        field_.setNumber(thr, "SizeMin", h)
-        field_.setNumber(thr, "SizeMax", res.h_bulk)
-        field_.setNumber(thr, "DistMin", 2.0 * h)
-        field_.setNumber(thr, "DistMax", 2.0 * h + 4.0 * res.h_bulk)
-        fields.append(thr)
+        fields.append(_threshold(pts, h, res.h_bulk, 2.0 * h, 2.0 * h + 4.0 * res.h_bulk))
     for c in layout.cavities:
         box = field_.add("Box")
         rect = c.rect

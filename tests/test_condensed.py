@@ -8,11 +8,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from pncdolfinx.geometry import design as dz
-from pncdolfinx.geometry.design import refine
 from pncdolfinx.optimize.condensed import CondensedEvaluator
 from pncdolfinx.optimize.evaluate import FullEvaluator
-from pncdolfinx.optimize.filters import abuttal_filter, min_width_pixels, min_width_violation
+from pncdolfinx.optimize.filters import random_feasible_designs
 from pncdolfinx.params import PML, Cavity, DeviceConfig, Resolution, Waveguide
 
 W = {"sh": 0.5958, "inplane": 0.5243}
@@ -25,16 +23,7 @@ def cfg(N, h=0.2):
 
 
 def feasible(N, n, seed):
-    if N > 30:  # random fine designs are never wide enough: refine feasible coarse ones
-        return [refine(d, N // 30) for d in feasible(30, n, seed)]
-    rng = np.random.default_rng(seed)
-    out = []
-    while len(out) < n:
-        d = abuttal_filter(dz.decode(rng.integers(0, 2, dz.gene_count(N)), N),
-                           fill_enclosed=False)
-        if not min_width_violation(d, min_width_pixels(N)):
-            out.append(d)
-    return out
+    return random_feasible_designs(N, n, seed)
 
 
 @pytest.mark.parametrize("pol", ["sh", "inplane"])

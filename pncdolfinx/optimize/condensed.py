@@ -178,15 +178,7 @@ class CondensedEvaluator(Evaluator):
         A_IG = A[interior][:, self.gamma].tocsc()
         A_GI = A[self.gamma][:, interior].tocsr()
         A_GG = A[self.gamma][:, self.gamma].toarray()
-        M = PETSc.Mat().createAIJ(size=A_II.shape, csr=(A_II.indptr, A_II.indices,
-                                                         A_II.data), comm=PETSc.COMM_SELF)
-        M.assemble()
-        ksp = PETSc.KSP().create(PETSc.COMM_SELF)
-        ksp.setOperators(M)
-        ksp.setType("preonly")
-        ksp.getPC().setType("lu")
-        ksp.getPC().setFactorSolverType("mumps")
-        ksp.setUp()
+        M, ksp = _mumps_lu(A_II)
         pos = np.full(self.n_ext, -1)
         pos[interior] = np.arange(len(interior))
         mon_i = pos[self.monitor]
@@ -318,8 +310,8 @@ class CondensedEvaluator(Evaluator):
         return self._outputs(u[self.monitor])
 
 
-def _mumps_solve(A: sp.csr_matrix, b: np.ndarray) -> np.ndarray:
-    """Direct sparse solve with MUMPS (serial)."""
+def _mumps_lu(A: sp.csr_matrix):
+    """A serial PETSc matrix of a scipy CSR matrix and its MUMPS LU (factored)."""
     from petsc4py import PETSc
 
     M = PETSc.Mat().createAIJ(size=A.shape, csr=(A.indptr, A.indices, A.data),
@@ -330,6 +322,13 @@ def _mumps_solve(A: sp.csr_matrix, b: np.ndarray) -> np.ndarray:
     ksp.setType("preonly")
     ksp.getPC().setType("lu")
     ksp.getPC().setFactorSolverType("mumps")
+    ksp.setUp()
+    return M, ksp
+
+
+def _mumps_solve(A: sp.csr_matrix, b: np.ndarray) -> np.ndarray:
+    """Direct sparse solve with MUMPS (serial)."""
+    M, ksp = _mumps_lu(A)
     x, r = M.createVecRight(), M.createVecLeft()
     r.array[:] = b
     ksp.solve(r, x)

@@ -57,6 +57,7 @@ __all__ = [
     "min_width_pixels",
     "min_width_violation",
     "min_width_violations",
+    "random_feasible_designs",
 ]
 
 #: The paper's minimal solid connection width e*, in units of the lattice constant a.
@@ -205,3 +206,25 @@ def feasibility_penalty(design, e_pixels: int) -> float:
     """Violating pixels divided by N^2: 0 when feasible, at most 1."""
     d = _design(design)
     return min_width_violation(d, e_pixels) / d.size
+
+
+def random_feasible_designs(N: int, n: int, seed: int = 0, *, e_star: float = E_STAR):
+    """``n`` filtered, square-symmetric random designs that pass the minimum-width check.
+
+    Random designs finer than 30 x 30 essentially never pass it (every one-pixel feature
+    violates a two-pixel width), so those are refined feasible 30 x 30 designs.
+    """
+    from pncdolfinx.geometry.design import decode, gene_count, refine
+
+    if N > 30 and N % 30 == 0:
+        return [refine(d, N // 30) for d in random_feasible_designs(30, n, seed)]
+    rng = np.random.default_rng(seed)
+    e = min_width_pixels(N, e_star)
+    out = []
+    for _ in range(10000 * n):
+        d = abuttal_filter(decode(rng.integers(0, 2, gene_count(N)), N), fill_enclosed=False)
+        if not min_width_violation(d, e):
+            out.append(d)
+            if len(out) == n:
+                return out
+    raise RuntimeError(f"no {n} feasible random {N} x {N} designs found")
