@@ -45,6 +45,19 @@ def _pyplot():
     return plt
 
 
+def _save(fig, out: str | Path, *, title: str = "", dpi: int = 130, **kw) -> Path:
+    """Title (optional), tight layout, write the PNG and close the figure."""
+    import matplotlib.pyplot as plt
+
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    out = Path(out)
+    fig.savefig(out, dpi=dpi, **kw)
+    plt.close(fig)
+    return out
+
+
 def read_msh_triangles(path: str | Path) -> dict[str, np.ndarray]:
     """Vertex triangles of every 2D physical group of a ``.msh`` file.
 
@@ -141,12 +154,8 @@ def plot_mesh(path: str | Path, layout: Layout, out: str | Path, *, title: str =
     axes[0].legend(handles + lines, [h.get_label() for h in handles] + labels,
                    loc="upper left", bbox_to_anchor=(0.0, -0.12), ncol=6, fontsize=8)
     n_tri = sum(len(t) for t in groups.values())
-    fig.suptitle(title or f"{layout.name}: {n_tri} triangles")
-    fig.tight_layout()
-    out = Path(out)
-    fig.savefig(out, dpi=150, bbox_inches="tight")
-    plt.close(fig)
-    return out
+    return _save(fig, out, title=title or f"{layout.name}: {n_tri} triangles", dpi=150,
+                 bbox_inches="tight")
 
 
 def plot_design(design, out: str | Path, *, title: str = "") -> Path:
@@ -158,11 +167,7 @@ def plot_design(design, out: str | Path, *, title: str = "") -> Path:
     ax.set_xticks([])
     ax.set_yticks([])
     ax.set_title(title or f"{d.shape[0]} x {d.shape[1]} design, {int(d.sum())} solid pixels")
-    fig.tight_layout()
-    out = Path(out)
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return _save(fig, out, dpi=120)
 
 
 def plot_bands(data: dict, out: str | Path, *, title: str = "") -> Path:
@@ -234,13 +239,7 @@ def plot_bands(data: dict, out: str | Path, *, title: str = "") -> Path:
         ax.set_xlabel("k_x a / π")
         ax.set_title("W1 waveguide: projected bands (grey), guided modes")
         ax.legend(fontsize=7, loc="lower right")
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    out = Path(out)
-    fig.savefig(out, dpi=130)
-    plt.close(fig)
-    return out
+    return _save(fig, out, title=title)
 
 
 def plot_spectrum(data: dict, out: str | Path, *, title: str = "") -> Path:
@@ -295,13 +294,7 @@ def plot_spectrum(data: dict, out: str | Path, *, title: str = "") -> Path:
         ax3.set_xlabel("W = f a / c_t")
         ax3.set_ylabel("∫cavity |u|² (normalized)")
         ax3.grid(alpha=0.3, which="both")
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    out = Path(out)
-    fig.savefig(out, dpi=130)
-    plt.close(fig)
-    return out
+    return _save(fig, out, title=title)
 
 
 def field_magnitude(u: np.ndarray) -> np.ndarray:
@@ -350,13 +343,7 @@ def plot_field(data: dict, out: str | Path, *, title: str = "", zoom=None,
         ax.set_ylabel("y / a")
         ax.set_facecolor("white")
     fig.colorbar(im, ax=axes[0, -1], shrink=0.8, label="|u| (normalized)")
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    out = Path(out)
-    fig.savefig(out, dpi=130)
-    plt.close(fig)
-    return out
+    return _save(fig, out, title=title)
 
 
 def render_field_pyvista(u, out: str | Path, *, title: str = "|u|") -> Path | None:
@@ -413,8 +400,4 @@ def plot_history(history: list[dict], out: str | Path, *, title: str = "") -> Pa
     lines2 = ax2.get_legend_handles_labels()
     ax.legend(lines[0] + lines2[0], lines[1] + lines2[1], fontsize=8)
     ax.set_title(title or "GA history")
-    fig.tight_layout()
-    out = Path(out)
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return _save(fig, out, dpi=120)
