@@ -139,7 +139,7 @@ class Spectrum:
 
 
 def _assemble(points: list[dict], polarization: str, sweep: Sweep, dofs: int,
-              seconds: float) -> Spectrum:
+              seconds: float, *, estimates: bool = True) -> Spectrum:
     pts = sorted(points, key=lambda p: p["W"])
     W = np.array([p["W"] for p in pts])
     ratio = np.array([p["phi_out"] / p["phi_in"] if p["phi_in"] else np.nan for p in pts])
@@ -152,7 +152,8 @@ def _assemble(points: list[dict], polarization: str, sweep: Sweep, dofs: int,
     if pts and "cavity_energy" in pts[0]:
         intensity = np.array([p["cavity_energy"] for p in pts])
     spec = Spectrum(polarization, W, T, ratio, E, pts, res, dofs, seconds, intensity)
-    spec.q_estimates = [_spectral_estimates(spec, r, curve) for r in res]
+    if estimates:  # Fano and rational fits: only for the spectrum that is returned
+        spec.q_estimates = [_spectral_estimates(spec, r, curve) for r in res]
     return spec
 
 
@@ -281,7 +282,7 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
 
     run(np.linspace(sweep.W_min, sweep.W_max, sweep.n_points))
     while len(points) < sweep.max_solves:
-        spec = _assemble(points, sweep.polarization, sweep, model.dofs, 0.0)
+        spec = _assemble(points, sweep.polarization, sweep, model.dofs, 0.0, estimates=False)
         new = refinement_points(spec.W, spec.resonances, min_samples=sweep.min_fwhm_samples,
                                 max_q=sweep.max_q)
         new = new[(new > 0)]
