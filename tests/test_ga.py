@@ -71,11 +71,12 @@ def test_paper_defaults():
 @pytest.mark.parametrize(
     ("N", "kw", "budget"),
     [
-        (12, {"selection": "tournament"}, 200),  # measured: optimum at generation 36
-        (12, {"selection": "roulette"}, 200),  # measured: 25
-        (12, {"crossover_kind": "uniform"}, 200),
-        (12, {"crossover_kind": "one_point", "adaptive": False}, 300),
-        (30, {}, 600),  # 120 genes, paper defaults; measured: 167
+        (12, {"selection": "tournament"}, 200),  # measured: optimum at generation 13
+        (12, {"selection": "roulette"}, 200),  # measured: 7
+        (12, {"crossover_kind": "uniform"}, 200),  # measured: 13
+        (12, {"crossover_kind": "one_point", "adaptive": False}, 300),  # measured: 15
+        (12, {"unique": False}, 300),  # measured: 36
+        (30, {}, 600),  # 120 genes, paper defaults; measured: 138 (167 without novelty)
     ],
 )
 def test_reaches_optimum(N, kw, budget):
@@ -90,6 +91,39 @@ def test_reaches_optimum(N, kw, budget):
     assert all(b1 <= b0 for b0, b1 in itertools.pairwise(best))
     # the random start is far from the optimum: the search did the work
     assert best[0] > 0.2 * N * N
+
+
+def test_novelty_every_child_is_a_new_design():
+    # key: designs that differ only in the last gene count as the same design (like two gene
+    # vectors that filter to the same cavity)
+    def key(genes):
+        return "".join(map(str, genes[:-1]))
+
+    fitness, _ = hamming_problem(8)
+    ga = GeneticAlgorithm(GAOptions(seed=3, population=10, mutation=0.0, crossover=0.0),
+                          key=key)
+    ga.initial_population(dz.gene_count(8))
+    seen = {key(g) for g in ga.population}
+    for _ in range(30):
+        # no mutation and no crossover: without the novelty rule every child would be a copy
+        genes = ga.ask()
+        keys = [key(g) for g in genes]
+        assert len(set(keys)) == len(keys)
+        if ga.generation:
+            assert not seen.intersection(keys)
+        seen.update(keys)
+        ga.tell([fitness(g) for g in genes])
+    # the same settings without the rule: the population collapses onto known designs
+    plain = GeneticAlgorithm(GAOptions(seed=3, population=10, mutation=0.0, crossover=0.0,
+                                       unique=False), key=key)
+    plain.initial_population(dz.gene_count(8))
+    run_serial(plain, fitness, 5)
+    assert len({key(g) for g in plain.ask()}) < 9
+    # the seen set is part of the state: a resumed GA keeps refusing old designs
+    twin = GeneticAlgorithm.from_state(json.loads(json.dumps(ga.state())), key=key)
+    run_serial(ga, fitness, 5)
+    run_serial(twin, fitness, 5)
+    assert twin.state() == ga.state()
 
 
 def test_elitism_and_evaluation_count():
@@ -292,8 +326,12 @@ def test_resume_after_sigkill(tmp_path):
     deadline = time.monotonic() + 30
     try:
         while time.monotonic() < deadline and child.poll() is None:
-            if path.exists() and ck.load_checkpoint(path, "cfg")["generation"] >= 5:
-                break
+            if path.exists():
+                st = ck.load_checkpoint(path, "cfg")
+                logged = (tmp_path / "evals.jsonl").read_text().count("\n")
+                # past generation 5, with evaluations of the next generation in flight
+                if st["generation"] >= 5 and logged > st["ga"]["n_evaluations"]:
+                    break
             time.sleep(0.005)
         child.send_signal(signal.SIGKILL)
     finally:

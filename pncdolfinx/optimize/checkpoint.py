@@ -158,10 +158,10 @@ def load_checkpoint(path, config_key: str) -> dict[str, Any]:
     }
 
 
-def resume(path, config_key: str) -> tuple[GeneticAlgorithm, dict]:
-    """Load a checkpoint and rebuild the GA: returns ``(ga, extra)``."""
+def resume(path, config_key: str, key=None) -> tuple[GeneticAlgorithm, dict]:
+    """Load a checkpoint and rebuild the GA (``key``: its design key): ``(ga, extra)``."""
     state = load_checkpoint(path, config_key)
-    return GeneticAlgorithm.from_state(state["ga"]), state["extra"]
+    return GeneticAlgorithm.from_state(state["ga"], key=key), state["extra"]
 
 
 def design_key(array) -> str:

@@ -16,7 +16,15 @@ Breeding (inside :meth:`GeneticAlgorithm.tell`):
 * crossover with probability ``crossover`` on each pair of parents: ``"two_point"``
   (default; swaps one contiguous run of the row-major gene vector, i.e. a band of rows of
   the 1/8 triangle, keeping neighbouring pixels together), ``"one_point"`` or ``"uniform"``;
-* mutation: independent bit flips at a per-child rate.
+* mutation: independent bit flips at a per-child rate;
+* novelty (``unique``, default on): a child whose design was already seen (evaluated in an
+  earlier generation, an elite, or an earlier child of this generation) gets one more random
+  bit flip, repeatedly, until it is new (at most ``4 * n_genes`` extra flips). Without it
+  a converged population breeds mostly copies of known designs: in a 300-generation run
+  of the paper's SH problem only 666 of 5701 requested evaluations were new designs and
+  the search stalled. "Same design" is decided by the ``key`` function given to the GA
+  (e.g. the filtered pixel design, so gene vectors that filter to the same cavity count as
+  one); the default key is the gene vector itself.
 
 Adaptive mutation (Srinivas and Patnaik 1994, written for minimization). With f_min and
 f_avg the best and mean fitness of the evaluated generation and f' the fitness of the better
@@ -45,6 +53,7 @@ resume a run bit for bit.
 
 from __future__ import annotations
 
+import hashlib
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, fields
@@ -104,6 +113,7 @@ class GAOptions:
         selection: ``"tournament"`` or ``"roulette"`` (both fitness-based, minimization).
         tournament_size: contestants per tournament, 1 <= size <= population.
         crossover_kind: ``"two_point"``, ``"one_point"`` or ``"uniform"``.
+        unique: mutate children further until their design is new (module docstring).
         generations: generation budget of a run (>= 0; used by the drivers).
         seed: seed of the PCG64 generator (integer >= 0).
     """
@@ -117,6 +127,7 @@ class GAOptions:
     selection: str = "tournament"
     tournament_size: int = 2
     crossover_kind: str = "two_point"
+    unique: bool = True
     generations: int = 1000
     seed: int = 0
 
@@ -143,6 +154,7 @@ class GAOptions:
                f"{self.population!r}")
         _check("crossover_kind", self.crossover_kind, self.crossover_kind in _CROSSOVERS,
                f"must be one of {', '.join(map(repr, _CROSSOVERS))}")
+        _check("unique", self.unique, isinstance(self.unique, bool), "must be True or False")
         _check("generations", self.generations,
                _is_int(self.generations) and self.generations >= 0, "must be an integer >= 0")
         _check("seed", self.seed, _is_int(self.seed) and self.seed >= 0,
@@ -186,6 +198,11 @@ def _float_from_json(x) -> float:
     return float(x)
 
 
+def _digest(key) -> str:
+    """Short stable digest of a design key (the GA remembers digests, not whole keys)."""
+    return hashlib.blake2b(str(key).encode(), digest_size=8).hexdigest()
+
+
 def refine_genes(genes, N: int) -> np.ndarray:
     """Genes of the 2N x 2N design obtained by refining the N x N design of ``genes``.
 
@@ -199,6 +216,12 @@ def refine_genes(genes, N: int) -> np.ndarray:
 # --------------------------------------------------------------------------- the GA
 class GeneticAlgorithm:
     """Ask/tell binary GA (module docstring for the operators and the determinism rules).
+
+    Args:
+        options: the :class:`GAOptions`.
+        key: ``key(genes)`` -> str identifying the design of a gene vector, for the novelty
+            rule (default: the gene string). It must be deterministic; it is not stored in
+            :meth:`state`, so pass the same function to :meth:`from_state`.
 
     Attributes:
         options: the :class:`GAOptions`.
@@ -215,10 +238,13 @@ class GeneticAlgorithm:
         rng: the ``numpy.random.Generator`` (PCG64).
     """
 
-    def __init__(self, options: GAOptions | None = None):
+    def __init__(self, options: GAOptions | None = None,
+                 key: Callable[[np.ndarray], str] | None = None):
         self.options = options if options is not None else GAOptions()
         if not isinstance(self.options, GAOptions):
             raise TypeError("options must be a GAOptions")
+        self.key = key if key is not None else genes_to_string
+        self._seen: set[str] = set()  # digests of every design put into a population
         self.rng = np.random.Generator(np.random.PCG64(self.options.seed))
         self.generation = 0
         self.n_genes = 0
@@ -261,6 +287,12 @@ class GeneticAlgorithm:
             pop[: seeds.shape[0]] = seeds
         self.n_genes = int(n_genes)
         self.population = pop
+        n_seeds = 0 if seed_genes is None else seeds.shape[0]
+        self._seen.update(_digest(self.key(g)) for g in pop[:n_seeds])
+        if self.options.unique:
+            self._make_new(pop[n_seeds:])  # random individuals: distinct designs
+        else:
+            self._seen.update(_digest(self.key(g)) for g in pop[n_seeds:])
         self.fitness = np.full(P, np.nan)
         self.feasible = np.full(P, None, dtype=object)
         return pop.copy()
@@ -413,6 +445,8 @@ class GeneticAlgorithm:
         rates = self._rates(f_parent, f)
         flips = self.rng.random((2 * n_pairs, n)) < rates[:, None]
         children = (children ^ flips).astype(np.int8)[:n_children]
+        if o.unique:
+            self._make_new(children)
 
         new_pop = np.empty((P, n), dtype=np.int8)
         new_fit = np.full(P, np.nan)
@@ -422,6 +456,19 @@ class GeneticAlgorithm:
         new_feas[: o.elitism] = self.feasible[elites]
         new_pop[o.elitism:] = children
         self.population, self.fitness, self.feasible = new_pop, new_fit, new_feas
+
+    def _make_new(self, children: np.ndarray) -> None:
+        """Flip one more random bit of a child, repeatedly, until its design is unseen."""
+        n = self.n_genes
+        for child in children:
+            d = _digest(self.key(child))
+            for _ in range(4 * n):
+                if d not in self._seen:
+                    break
+                j = int(self.rng.integers(0, n))
+                child[j] ^= 1
+                d = _digest(self.key(child))
+            self._seen.add(d)
 
     # ------------------------------------------------------------------ state
     def state(self) -> dict[str, Any]:
@@ -439,11 +486,15 @@ class GeneticAlgorithm:
             "best_genes": None if self._best_genes is None else genes_to_string(self._best_genes),
             "best_fitness": _float_to_json(self._best_fitness),
             "rng_state": self.rng.bit_generator.state,
+            "seen": sorted(self._seen),
         }
 
     @classmethod
-    def from_state(cls, state: dict[str, Any]) -> GeneticAlgorithm:
+    def from_state(cls, state: dict[str, Any],
+                   key: Callable[[np.ndarray], str] | None = None) -> GeneticAlgorithm:
         """Rebuild a GA from :meth:`state` (e.g. after a JSON round trip).
+
+        ``key`` is the design key of the original run (see the class).
 
         Raises:
             ValueError: when the state is malformed (wrong format, shapes or values).
@@ -454,7 +505,7 @@ class GeneticAlgorithm:
         try:
             known = {fl.name for fl in fields(GAOptions)}
             opts = GAOptions(**{k: v for k, v in state["options"].items() if k in known})
-            ga = cls(opts)
+            ga = cls(opts, key=key)
             ga.generation = int(state["generation"])
             ga.n_genes = int(state["n_genes"])
             P = opts.population
@@ -475,6 +526,7 @@ class GeneticAlgorithm:
             ga._best_genes = None if bg is None else genes_from_string(bg)
             ga._best_fitness = _float_from_json(state["best_fitness"])
             ga.rng.bit_generator.state = state["rng_state"]
+            ga._seen = set(state.get("seen", ()))
         except (KeyError, TypeError, AttributeError) as exc:
             raise ValueError(f"malformed GA state: {exc!r}") from exc
         return ga

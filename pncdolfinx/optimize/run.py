@@ -52,7 +52,8 @@ class Optimization:
             (remesh and solve the whole device for every candidate).
         ranks_per_group: MPI ranks that evaluate one candidate together.
         population, crossover, mutation, adaptive, elitism, selection, tournament_size,
-        crossover_kind, seed: the GA options (:class:`GAOptions`).
+        crossover_kind, unique, seed: the GA options (:class:`GAOptions`); ``unique``
+            compares designs by their filtered pixels, the evaluation cache's key.
     """
 
     polarization: str = "sh"
@@ -71,6 +72,7 @@ class Optimization:
     selection: str = "tournament"
     tournament_size: int = 2
     crossover_kind: str = "two_point"
+    unique: bool = True
     seed: int = 0
 
     def __post_init__(self):
@@ -187,11 +189,16 @@ def run_optimization(cfg, opt: Optimization, *, comm, outdir, evaluator_factory,
         evaluator = evaluator_factory(cfg, opt, group, N)
         ga = None
         if comm.rank == 0:
+
+            def design_key(genes, _N=N, _ev=evaluator):
+                return _ev.prepare(decode(genes, _N))[1]  # the cache key: filtered design
+
             if state is not None and state["extra"]["stage"] == stage:
-                ga = GeneticAlgorithm.from_state(state["ga"])  # resume inside this stage
+                # resume inside this stage
+                ga = GeneticAlgorithm.from_state(state["ga"], key=design_key)
                 state = None
             else:
-                ga = GeneticAlgorithm(opt.ga_options(stage))
+                ga = GeneticAlgorithm(opt.ga_options(stage), key=design_key)
                 seed = None if carry is None else refine_genes(carry, N // 2)
                 ga.initial_population(gene_count(N), seed_genes=seed)
         while True:
