@@ -289,30 +289,88 @@ def cmd_optimize(args) -> int:
         (out / "result.json").write_text(json.dumps(result.to_dict(), indent=1))
     _say(comm, f"  wrote {out}/best_design.npz/.png, history.json/.png, result.json")
     if not args.no_spectrum:
-        from pncdolfinx.params import Cavity, Sweep, omega_hat_from_W
-        from pncdolfinx.resonance import save_field
-        from pncdolfinx.spectrum import DeviceModel, compute_spectrum
-
-        d = result.best_design
-        best_cfg = dataclasses.replace(cfg, cavity=Cavity(N=d.shape[0], H=cfg.cavity.H,
-                                                          column=cfg.cavity.column, design=d))
-        sweep = Sweep(polarization=opt.polarization, W_min=opt.W * 0.997, W_max=opt.W * 1.003,
-                      n_points=13, max_solves=40)
-        model = DeviceModel(best_cfg, opt.polarization, comm=comm, cache=args.cache)
-        spec = compute_spectrum(best_cfg, sweep, comm=comm, model=model, outdir=out,
-                                progress=lambda m: _say(comm, "  " + m))
-        if comm.rank == 0:
-            from pncdolfinx.viz import plot_spectrum
-
-            spec.save(out / "spectrum.json")
-            plot_spectrum(spec.to_dict(), out / "spectrum.png", title="optimized cavity")
-        u = model.device.solve(float(omega_hat_from_W(opt.W)))
-        save_field(u, model.mesh.layout, out, "field", comm=comm,
-                   title=f"{opt.polarization} |u| at the target W = {opt.W}")
-        for r, est in zip(spec.resonances, spec.q_estimates, strict=True):
-            _say(comm, f"  {r.kind} at W0 = {r.W0:.7f}: efficiency {100 * r.efficiency:.1f}%, "
-                       f"Q (FWHM) {r.Q:.4g}, Q (eigen) {est.get('eigen', {}).get('Q', 'n/a')}")
+        _optimized_spectrum(args, cfg, opt, result.best_design, comm, out)
     return 0
+
+
+def _optimized_spectrum(args, cfg, opt, design, comm, out: Path) -> None:
+    """Spectrum, resonances, Q and field of an optimized cavity around the target.
+
+    With the condensed evaluator the design is swept on the optimizer's own mesh (exterior
+    glued to the cavity mesh, :class:`~pncdolfinx.optimize.condensed.GluedDevice`, serial on
+    rank 0): ``spectrum.json/png``, ``field.*``. A resonance of Q ~ 1e5 moves by more than
+    its width when the device is remeshed, so the remeshed full model's spectrum, which
+    every evaluator also gets (all ranks), is the mesh-sensitivity check
+    (``remeshed/spectrum.json/png``) rather than the result.
+    """
+    import dataclasses
+
+    import numpy as np
+    from mpi4py import MPI
+
+    from pncdolfinx.params import Cavity, Sweep, omega_hat_from_W
+    from pncdolfinx.resonance import save_field
+    from pncdolfinx.spectrum import DeviceModel, compute_spectrum
+    from pncdolfinx.viz import plot_spectrum
+
+    best_cfg = dataclasses.replace(cfg, cavity=Cavity(N=design.shape[0], H=cfg.cavity.H,
+                                                      column=cfg.cavity.column, design=design))
+    W = opt.W
+    sweep = Sweep(polarization=opt.polarization, W_min=W * 0.997, W_max=W * 1.003,
+                  n_points=13, max_solves=60)
+    # a ladder of offsets around the target: the optimized resonance sits near it and may be
+    # 1e-5 W wide, far narrower than the uniform step
+    ladder = W * (1 + np.outer([-1, 1], [1e-6, 3e-6, 1e-5, 3e-5, 1e-4, 3e-4]).ravel())
+    ladder = np.append(ladder, W)
+
+    def report(spec, where: str) -> None:
+        for r, est in zip(spec.resonances, spec.q_estimates, strict=True):
+            q_fit = {k: est[k]["Q"] for k in ("fano", "rational", "eigen")
+                     if "Q" in est.get(k, {})}
+            _say(comm, f"  [{where}] {r.kind} at W0 = {r.W0:.7f} (target {W}): efficiency "
+                       f"{100 * r.efficiency:.1f}%, Q (FWHM) {r.Q:.4g}, "
+                       + ", ".join(f"Q ({k}) {q:.4g}" for k, q in q_fit.items()))
+
+    def say(m):
+        _say(comm, "  " + m)
+
+    if opt.evaluator == "condensed":
+        from pncdolfinx.optimize.condensed import CondensedEvaluator
+
+        spec = None
+        if comm.rank == 0:
+            c = dataclasses.replace(cfg, cavity=dataclasses.replace(
+                cfg.cavity, N=design.shape[0], design=None))
+            ev = CondensedEvaluator(c, opt.polarization, W, comm=MPI.COMM_SELF,
+                                    cache=args.cache, e_star=opt.e_star)
+            glued = ev.glued_device(design)
+            say(f"spectrum on the optimizer's mesh ({glued.dofs} dofs, serial)")
+            spec = compute_spectrum(best_cfg, dataclasses.replace(sweep, eigen=False),
+                                    comm=MPI.COMM_SELF, model=glued, outdir=out,
+                                    progress=say, extra_W=ladder)
+            spec.save(out / "spectrum.json")
+            plot_spectrum(spec.to_dict(), out / "spectrum.png",
+                          title="optimized cavity (optimizer's mesh)")
+            glued.evaluate(W)
+            save_field(glued.last_field, ev.ext.dm.layout, out, "field", comm=MPI.COMM_SELF,
+                       title=f"{opt.polarization} |u| at the target W = {W}")
+            report(spec, "optimizer's mesh")
+        comm.barrier()
+        out = out / "remeshed"
+        if comm.rank == 0:
+            out.mkdir(exist_ok=True)
+        comm.barrier()
+    model = DeviceModel(best_cfg, opt.polarization, comm=comm, cache=args.cache)
+    say(f"spectrum of the remeshed device ({model.dofs} dofs)")
+    spec = compute_spectrum(best_cfg, sweep, comm=comm, model=model, outdir=out,
+                            progress=say, extra_W=ladder)
+    if comm.rank == 0:
+        spec.save(out / "spectrum.json")
+        plot_spectrum(spec.to_dict(), out / "spectrum.png", title="optimized cavity, remeshed")
+    u = model.device.solve(float(omega_hat_from_W(W)))
+    save_field(u, model.mesh.layout, out, "field", comm=comm,
+               title=f"{opt.polarization} |u| at the target W = {W}")
+    report(spec, "remeshed" if opt.evaluator == "condensed" else "device")
 
 
 def _write_xdmf(dm, path: Path) -> None:

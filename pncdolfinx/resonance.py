@@ -117,22 +117,25 @@ def save_field(u, layout, folder: str | Path, stem: str, *, comm, title: str = "
                n: int = 500) -> Path:
     """Field on a grid (NPZ), its picture with a cavity zoom (PNG) and an XDMF file.
 
-    Serial runs also render the field on its finite-element mesh with pyvista
-    (``<stem>_fe.png``).
+    ``u`` is a function, or a tuple of functions on meshes that tile the device (the
+    exterior and cavity pieces of a glued field,
+    :class:`pncdolfinx.optimize.condensed.GluedDevice`): each grid point takes the value of
+    the first piece that holds it, and every piece gets its own XDMF file (``<stem>.xdmf``,
+    ``<stem>_1.xdmf``, ...). Serial runs also render the (first) field on its
+    finite-element mesh with pyvista (``<stem>_fe.png``).
     """
     import dolfinx.io
 
-    from pncdolfinx.solvers.sampling import sample_on_grid
-
     folder = Path(folder)
-    grid = sample_on_grid(u, layout.box, n=n)
+    pieces = tuple(u) if isinstance(u, tuple | list) else (u,)
+    grid = _sample_pieces(pieces, layout.box, n)
     outlines = [layout.interior.as_tuple()] + [c.rect.as_tuple() for c in layout.cavities]
     zoom = None
     extra = {}
     if layout.cavities:
         c = layout.cavities[0].rect
         zoom = (c.x0 - 1.5, c.y0 - 1.5, c.x1 + 1.5, c.y1 + 1.5)
-        fine = sample_on_grid(u, type(c)(*zoom), n=300)
+        fine = _sample_pieces(pieces, type(c)(*zoom), 300)
         extra = {"x_zoom": fine["x"], "y_zoom": fine["y"], "u_zoom": fine["u"]}
         grid.update(extra)
     if comm.rank == 0:
@@ -143,13 +146,27 @@ def save_field(u, layout, folder: str | Path, stem: str, *, comm, title: str = "
         from pncdolfinx.viz import plot_field
 
         plot_field(grid, folder / f"{stem}.png", title=title, zoom=zoom, outlines=outlines)
-    with dolfinx.io.XDMFFile(comm, str(folder / f"{stem}.xdmf"), "w") as f:
-        f.write_mesh(u.function_space.mesh)
-        f.write_function(u)
+    for i, piece in enumerate(pieces):
+        name = f"{stem}.xdmf" if i == 0 else f"{stem}_{i}.xdmf"
+        with dolfinx.io.XDMFFile(piece.function_space.mesh.comm, str(folder / name), "w") as f:
+            f.write_mesh(piece.function_space.mesh)
+            f.write_function(piece)
     from pncdolfinx.viz import render_field_pyvista
 
-    render_field_pyvista(u, folder / f"{stem}_fe.png")  # serial runs: the FE field itself
+    render_field_pyvista(pieces[0], folder / f"{stem}_fe.png")  # serial: the FE field itself
     return folder / f"{stem}.png"
+
+
+def _sample_pieces(pieces, rect, n: int) -> dict:
+    """Grid samples of a field given in pieces: the first piece holding a point wins."""
+    from pncdolfinx.solvers.sampling import sample_on_grid
+
+    grid = sample_on_grid(pieces[0], rect, n=n)
+    for piece in pieces[1:]:
+        other = sample_on_grid(piece, rect, n=n)
+        missing = ~np.isfinite(grid["u"]) & np.isfinite(other["u"])
+        grid["u"] = np.where(missing, other["u"], grid["u"])
+    return grid
 
 
 def write_mode_result(result: ModeResult, folder: str | Path, *, comm) -> None:

@@ -25,8 +25,15 @@ from pncdolfinx.analysis.spectra import Resonance, find_resonances, refinement_p
 from pncdolfinx.geometry.layouts import drop_filter
 from pncdolfinx.params import DeviceConfig, Sweep, omega_hat_from_W
 
-__all__ = ["DeviceModel", "PMLCheck", "Spectrum", "check_pml", "compute_spectrum",
-           "eigen_estimates"]
+__all__ = [
+    "DeviceModel",
+    "PMLCheck",
+    "Spectrum",
+    "check_pml",
+    "compute_spectrum",
+    "eigen_estimates",
+    "measure",
+]
 
 
 class DeviceModel:
@@ -78,26 +85,32 @@ class DeviceModel:
         om = float(omega_hat_from_W(W))
         out = {"W": float(W)}
         u = self.device.solve(om)
-        out.update(self._measure(self.device, u, om, ""))
+        out.update(measure(self.device, u, om, ""))
         if self.reference is not None:
             ur = self.reference.solve(om)
-            out.update(self._measure(self.reference, ur, om, "_ref"))
+            out.update(measure(self.reference, ur, om, "_ref"))
             self.last_reference_field = ur
         self.last_field = u
         return out
 
-    def _measure(self, hp, u, om: float, suffix: str) -> dict[str, float]:
-        from pncdolfinx.solvers.sampling import sample
 
-        seg = dict(hp.dm.layout.lines)["gamma_out"]
-        val = sample(u, np.array([[0.5 * (seg.x0 + seg.x1), 0.5 * (seg.y0 + seg.y1)]]))[0]
-        out = {"phi_in": hp.line_flux(u, om, "gamma_in"),
-               "phi_out": hp.line_flux(u, om, "gamma_out"),
-               "E": hp.area_flux(u, om, "sigma_out"),
-               "u_out_re": float(val[0, 0].real), "u_out_im": float(val[0, 0].imag)}
-        if "cavity" in hp.dm.cell_groups:
-            out["cavity_energy"] = hp.cell_energy(u, "cavity")
-        return {k + suffix: v for k, v in out.items()}
+def measure(hp, u, om: float, suffix: str = "") -> dict[str, float]:
+    """Line fluxes, E, output amplitude (and cavity energy) of a solved field ``u``.
+
+    Keys: ``phi_in``, ``phi_out``, ``E``, ``u_out_re``, ``u_out_im`` and, when the mesh has
+    a cavity group, ``cavity_energy``; each with ``suffix`` appended.
+    """
+    from pncdolfinx.solvers.sampling import sample
+
+    seg = dict(hp.dm.layout.lines)["gamma_out"]
+    val = sample(u, np.array([[0.5 * (seg.x0 + seg.x1), 0.5 * (seg.y0 + seg.y1)]]))[0]
+    out = {"phi_in": hp.line_flux(u, om, "gamma_in"),
+           "phi_out": hp.line_flux(u, om, "gamma_out"),
+           "E": hp.area_flux(u, om, "sigma_out"),
+           "u_out_re": float(val[0, 0].real), "u_out_im": float(val[0, 0].imag)}
+    if "cavity" in hp.dm.cell_groups:
+        out["cavity_energy"] = hp.cell_energy(u, "cavity")
+    return {k + suffix: v for k, v in out.items()}
 
 
 @dataclass
@@ -233,7 +246,7 @@ def _load_points(path: Path | None, key: str) -> list[dict]:
 
 def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
                      outdir: str | Path | None = None, progress=None,
-                     model: DeviceModel | None = None) -> Spectrum:
+                     model: DeviceModel | None = None, extra_W=()) -> Spectrum:
     """Uniform sweep plus adaptive refinement of every resonance.
 
     Args:
@@ -243,7 +256,11 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
         cache: mesh cache folder.
         outdir: folder for ``points.jsonl`` (resumable record of solved frequencies).
         progress: optional callback ``progress(message)``.
-        model: a prebuilt :class:`DeviceModel` (else one is built).
+        model: a prebuilt :class:`DeviceModel` (else one is built), or any object with its
+            ``comm``, ``dofs`` and ``evaluate(W)`` (e.g. a
+            :class:`~pncdolfinx.optimize.condensed.GluedDevice`).
+        extra_W: frequencies added to the initial sweep, e.g. a ladder around the target of
+            an optimized cavity, whose resonance can be far narrower than the sweep's step.
 
     Returns:
         The :class:`Spectrum`.
@@ -280,7 +297,9 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
                          f"Phi_out/Phi_in = {p['phi_out'] / p['phi_in']:.4f}  "
                          f"({timings[-1]:.1f} s)")
 
-    run(np.linspace(sweep.W_min, sweep.W_max, sweep.n_points))
+    extra = np.asarray(extra_W, dtype=float).ravel()
+    run(np.unique(np.concatenate([np.linspace(sweep.W_min, sweep.W_max, sweep.n_points),
+                                  extra[(extra >= sweep.W_min) & (extra <= sweep.W_max)]])))
     while len(points) < sweep.max_solves:
         spec = _assemble(points, sweep.polarization, sweep, model.dofs, 0.0, estimates=False)
         new = refinement_points(spec.W, spec.resonances, min_samples=sweep.min_fwhm_samples,

@@ -38,6 +38,40 @@ def test_condensed_equals_glued_full_solve(pol, N, mesh_cache):
         assert res.fitness == pytest.approx(E / ev.E_ref, rel=1e-8)
 
 
+@pytest.mark.parametrize("pol", ["sh", pytest.param("inplane", marks=pytest.mark.slow)])
+def test_glued_device_sweeps_the_optimizers_discretization(pol, mesh_cache):
+    from pncdolfinx.spectrum import DeviceModel
+
+    d = feasible(30, 1, seed=7)[0]
+    ev = CondensedEvaluator(cfg(30), pol, W[pol], cache=mesh_cache)
+    dev = ev.glued_device(ev.prepare(d)[0])
+    p = dev.evaluate(W[pol])
+    # at the target: the condensed evaluation and its reference, to round-off
+    assert p["E"] == pytest.approx(ev.evaluate(d).E, rel=1e-8)
+    assert p["E_ref"] == pytest.approx(ev.E_ref, rel=1e-8)
+    # at another frequency: an independent condensation there
+    W2 = W[pol] * 1.002
+    q = dev.evaluate(W2)
+    assert q["E"] == pytest.approx(CondensedEvaluator(cfg(30), pol, W2, cache=mesh_cache)
+                                   .evaluate(d).E, rel=1e-8)
+    if pol == "inplane":
+        return  # at h_bulk = 0.2a in-plane meshes differ by ~2% (see the test below)
+    # against the remeshed full model of the same design: fluxes equal within the
+    # discretization error (measured: E 4e-5 apart, changing 5e-5 per cavity refinement)
+    full = DeviceModel(replace(cfg(30), cavity=Cavity(N=30, H=1, design=ev.prepare(d)[0])),
+                       pol, cache=mesh_cache, reference=False).evaluate(W2)
+    for k in ("phi_in", "phi_out", "E"):
+        assert q[k] == pytest.approx(full[k], rel=2e-3), k
+    # the cavity energy of a pixel design is far from converged at one element per pixel
+    # (measured: -3 to -4% per halving of h_cavity on both meshes, 3-5% apart); with the
+    # cell all solid it is smooth, and both meshes agree (measured 1e-4 at resonance)
+    solid = np.ones((30, 30), dtype=np.int8)
+    q = ev.glued_device(solid, reference=False).evaluate(W2)
+    full = DeviceModel(replace(cfg(30), cavity=Cavity(N=30, H=1, design=solid)), pol,
+                       cache=mesh_cache, reference=False).evaluate(W2)
+    assert q["cavity_energy"] == pytest.approx(full["cavity_energy"], rel=1e-3)
+
+
 def test_precomputation_is_cached(mesh_cache):
     a = CondensedEvaluator(cfg(30), "sh", W["sh"], cache=mesh_cache)
     b = CondensedEvaluator(cfg(30), "sh", W["sh"], cache=mesh_cache)
@@ -65,7 +99,8 @@ def test_condensed_agrees_with_the_remesh_everything_evaluator(pol, mesh_cache):
     assert diff < max(3 * err, 1e-4), (c.fitness, f.fitness, f_fine.fitness)
 
 
-def test_ga_with_the_condensed_evaluator(tmp_path, mesh_cache):
+def _small_run(tmp_path, mesh_cache):
+    """A 6-generation condensed GA run of a small device through the CLI."""
     from pncdolfinx.cli import main
 
     cfg_file = tmp_path / "o.toml"
@@ -94,8 +129,35 @@ seed = 2
     out = tmp_path / "out"
     assert main(["optimize", str(cfg_file), "-o", str(out), "--cache", str(mesh_cache),
                  "--no-spectrum"]) == 0
+    return cfg_file, out
+
+
+def test_ga_with_the_condensed_evaluator(tmp_path, mesh_cache):
+    _, out = _small_run(tmp_path, mesh_cache)
     hist = json.loads((out / "history.json").read_text())["history"]
     assert all(b["best"] <= a["best"] for a, b in itertools.pairwise(hist))
     logs = list(out.glob("evaluations-*.jsonl"))
     rec = json.loads(logs[0].read_text().splitlines()[0])
     assert "mesh_assemble" in rec["diagnostics"]["seconds"]  # the condensed evaluator ran
+
+
+@pytest.mark.slow
+def test_spectrum_of_the_optimized_design_on_the_optimizers_mesh(tmp_path, mesh_cache):
+    from pncdolfinx.cli import main
+
+    cfg_file, out = _small_run(tmp_path, mesh_cache)
+    # the finished run, resumed, goes straight to the spectrum of its best design: on the
+    # optimizer's own mesh its target point reproduces the GA's best fitness to round-off
+    assert main(["optimize", str(cfg_file), "-o", str(out), "--cache", str(mesh_cache),
+                 "--resume"]) == 0
+    best = json.loads((out / "result.json").read_text())["best_fitness"]
+    spec = json.loads((out / "spectrum.json").read_text())
+    at = [p for p in spec["points"] if abs(p["W"] - 0.5958) < 1e-12]
+    assert len(at) == 1
+    assert at[0]["E"] / at[0]["E_ref"] == pytest.approx(best, rel=1e-8)
+    assert spec["dofs"] > 0 and len(spec["points"]) >= 13
+    for name in ("spectrum.png", "field.png", "field.xdmf", "field_1.xdmf",
+                 "remeshed/spectrum.json", "remeshed/spectrum.png", "remeshed/field.png"):
+        assert (out / name).exists(), name
+    remeshed = json.loads((out / "remeshed" / "spectrum.json").read_text())
+    assert remeshed["dofs"] != spec["dofs"]  # another mesh of the same device

@@ -39,7 +39,7 @@ from scipy.spatial import cKDTree
 from pncdolfinx.optimize.evaluate import Evaluation, Evaluator, reference_energy
 from pncdolfinx.params import DeviceConfig, ParameterError, omega_hat_from_W
 
-__all__ = ["CondensedEvaluator"]
+__all__ = ["CondensedEvaluator", "GluedDevice"]
 
 _PRECOMPUTE_FORMAT = 1
 
@@ -221,6 +221,11 @@ class CondensedEvaluator(Evaluator):
     # ------------------------------------------------------------------ candidates
     def _cavity_system(self, design: np.ndarray):
         """Cavity operator, its boundary dofs' positions in Gamma, and its interior dofs."""
+        K, Mm, bnd, match, inner, _ = self._cavity_matrices(design)
+        return (K - self.omega**2 * Mm).tocsr(), bnd, match, inner
+
+    def _cavity_matrices(self, design: np.ndarray):
+        """Cavity K and M (scipy), boundary dofs, their Gamma positions, interior dofs, V."""
         import dolfinx.fem
         import ufl
 
@@ -243,7 +248,6 @@ class CondensedEvaluator(Evaluator):
             k, m = inplane_forms(u, v, self.cfg.material.lam_hat, 1.0, 1.0, dx)
         K = dolfinx.fem.assemble_matrix(dolfinx.fem.form(k)).to_scipy()
         Mm = dolfinx.fem.assemble_matrix(dolfinx.fem.form(m)).to_scipy()
-        A = (K - self.omega**2 * Mm).tocsr()
         coords, bs = _scalar_dofs(V)
         bnd = np.flatnonzero(_boundary_mask(coords, self.cell.rect))
         tree = cKDTree(self.gamma_coords)
@@ -260,7 +264,7 @@ class CondensedEvaluator(Evaluator):
             raise RuntimeError("the cavity mesh does not conform to the exterior on the cell "
                                "boundary")
         inner = np.setdiff1d(np.arange(len(coords)), bnd)
-        return A, bnd, match, inner
+        return K.tocsr(), Mm.tocsr(), bnd, match, inner, V
 
     def _solve(self, design: np.ndarray, key: str) -> Evaluation:
         t0 = time.perf_counter()
@@ -293,21 +297,119 @@ class CondensedEvaluator(Evaluator):
     def glued_solve(self, design: np.ndarray) -> tuple[float, float]:
         """E and Phi_out from a direct solve of the exterior glued to the cavity mesh."""
         A_c, bnd, match, inner = self._cavity_system(design)
-        A_e = _to_scipy(self.ext.operator(self.omega))
-        n_e, n_c = self.n_ext, len(inner)
-        glob_b = self.gamma[match]  # exterior dof of every cavity boundary dof
-        # cavity dof -> glued index: boundary dofs share the exterior's, interior ones follow
-        where = np.empty(A_c.shape[0], dtype=int)
-        where[bnd] = glob_b
-        where[inner] = n_e + np.arange(n_c)
-        Ac = A_c.tocoo()
-        glued = sp.csr_matrix((Ac.data, (where[Ac.row], where[Ac.col])),
-                              shape=(n_e + n_c, n_e + n_c))
-        Ae = A_e.tocoo()
-        glued = glued + sp.csr_matrix((Ae.data, (Ae.row, Ae.col)), shape=glued.shape)
-        rhs = np.concatenate([self.ext.b.array, np.zeros(n_c, dtype=complex)])
-        u = _mumps_solve(glued.tocsr(), rhs)
+        glue = _Glue(self, bnd, match, inner)
+        A = glue.matrix(_to_scipy(self.ext.operator(self.omega)), A_c)
+        u = _mumps_solve(A, glue.rhs(self.ext.b.array))
         return self._outputs(u[self.monitor])
+
+    def glued_device(self, design: np.ndarray, *, reference: bool = True) -> GluedDevice:
+        """The device with this cavity on the optimizer's own mesh, for spectra."""
+        return GluedDevice(self, design, reference=reference)
+
+
+class _Glue:
+    """Index map of the exterior mesh glued to a cavity mesh (shared Gamma dofs).
+
+    Glued unknowns: the exterior's dofs first (same order), then the cavity's interior.
+    """
+
+    def __init__(self, ev: CondensedEvaluator, bnd, match, inner):
+        self.n_e, self.n_c = ev.n_ext, len(inner)
+        self.where = np.empty(len(bnd) + len(inner), dtype=int)
+        self.where[bnd] = ev.gamma[match]  # a cavity boundary dof is an exterior Gamma dof
+        self.where[inner] = self.n_e + np.arange(self.n_c)
+
+    @property
+    def size(self) -> int:
+        return self.n_e + self.n_c
+
+    def matrix(self, A_ext: sp.spmatrix, A_cav: sp.spmatrix) -> sp.csr_matrix:
+        """Glued operator: exterior and cavity matrices summed on the shared dofs."""
+        Ac, Ae = A_cav.tocoo(), A_ext.tocoo()
+        rows = np.concatenate([Ae.row, self.where[Ac.row]])
+        cols = np.concatenate([Ae.col, self.where[Ac.col]])
+        return sp.csr_matrix((np.concatenate([Ae.data, Ac.data]), (rows, cols)),
+                             shape=(self.size, self.size))
+
+    def rhs(self, b_ext: np.ndarray) -> np.ndarray:
+        """Glued load: the exterior's (the source lies outside the cavity)."""
+        return np.concatenate([b_ext, np.zeros(self.n_c, dtype=complex)])
+
+    def cavity_values(self, u: np.ndarray) -> np.ndarray:
+        """The cavity mesh's dof values of a glued solution."""
+        return u[self.where]
+
+
+class GluedDevice:
+    """A candidate on the optimizer's own discretization, swept in frequency.
+
+    The condensed evaluator scores a design on the exterior mesh glued to the cavity mesh
+    (:meth:`CondensedEvaluator.glued_solve` equals its condensed answer to round-off). A
+    resonance of Q ~ 1e5 is narrower than the discretization error of its frequency, so a
+    remeshed model of the same design puts the resonance elsewhere by many linewidths; the
+    optimized design's spectrum is only meaningful on this same mesh. This class offers what
+    :func:`pncdolfinx.spectrum.compute_spectrum` needs of a model (``comm``, ``dofs``,
+    ``evaluate(W)``): per frequency one serial MUMPS solve of the glued system (and of the
+    reference device when ``reference``).
+
+    Args:
+        evaluator: the condensed evaluator the design was optimized with.
+        design: the filtered N x N design (1 = solid).
+        reference: also solve the reference device (normal lattice cell) for T.
+    """
+
+    def __init__(self, evaluator: CondensedEvaluator, design: np.ndarray, *,
+                 reference: bool = True):
+        from pncdolfinx.geometry.layouts import drop_filter
+        from pncdolfinx.meshing import create_mesh
+        from pncdolfinx.solvers.harmonic import HarmonicProblem
+
+        ev = self.ev = evaluator
+        self.comm = ev.comm
+        self.K_c, self.M_c, bnd, match, inner, self.V_c = ev._cavity_matrices(
+            np.asarray(design))
+        self.glue = _Glue(ev, bnd, match, inner)
+        self.K_e, self.M_e = _to_scipy(ev.ext.K), _to_scipy(ev.ext.M)
+        self.reference = None
+        if reference:
+            cfg = ev.cfg
+            ref = create_mesh(drop_filter(cfg, with_cavity=False), cfg.resolution, self.comm,
+                              cache=ev.mesh_cache)
+            self.reference = HarmonicProblem(ref, polarization=ev.polarization,
+                                             lam_hat=cfg.material.lam_hat, pml=cfg.pml,
+                                             degree=cfg.resolution.degree)
+
+    @property
+    def dofs(self) -> int:
+        """Unknowns of the glued system."""
+        return self.glue.size
+
+    def solve(self, omega: float) -> np.ndarray:
+        """Glued solution at omega (exterior dofs first, then the cavity interior)."""
+        A = self.glue.matrix(self.K_e - omega**2 * self.M_e, self.K_c - omega**2 * self.M_c)
+        b = self.ev.ext.b.array
+        return _mumps_solve(A, self.glue.rhs(b))
+
+    def evaluate(self, W: float) -> dict[str, float]:
+        """The same quantities as :meth:`pncdolfinx.spectrum.DeviceModel.evaluate`."""
+        import dolfinx.fem
+
+        from pncdolfinx.spectrum import measure
+
+        om = float(omega_hat_from_W(W))
+        u = self.solve(om)
+        f = dolfinx.fem.Function(self.ev.ext.V, name="u")
+        f.x.array[:] = u[: self.glue.n_e]
+        out = {"W": float(W)}
+        out.update(measure(self.ev.ext, f, om, ""))
+        u_c = self.glue.cavity_values(u)
+        out["cavity_energy"] = float(np.real(np.conj(u_c) @ (self.M_c @ u_c)))
+        if self.reference is not None:
+            out.update(measure(self.reference, self.reference.solve(om), om, "_ref"))
+        fc = dolfinx.fem.Function(self.V_c, name="u")
+        fc.x.array[:] = u_c
+        self.last_field = (f, fc)  # exterior and cavity pieces of the glued field
+        return out
 
 
 def _mumps_lu(A: sp.csr_matrix):
