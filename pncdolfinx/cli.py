@@ -224,6 +224,13 @@ def cmd_plot(args) -> int:
     if (folder / "spectrum.json").exists():
         made.append(viz.plot_spectrum(json.loads((folder / "spectrum.json").read_text()),
                                       folder / "spectrum.png"))
+    if (folder / "history.json").exists():
+        made.append(viz.plot_history(json.loads((folder / "history.json").read_text()),
+                                     folder / "history.png"))
+    if (folder / "best_design.npz").exists():
+        d = np.load(folder / "best_design.npz")
+        made.append(viz.plot_design(d["design"], folder / "best_design.png",
+                                    title=f"best design, E/E_ref = {float(d['fitness']):.4g}"))
     for stem in ("field", "mode_field"):
         if (folder / f"{stem}.npz").exists():
             d = np.load(folder / f"{stem}.npz")
@@ -232,7 +239,8 @@ def cmd_plot(args) -> int:
                                        zoom=zoom, outlines=[tuple(r) for r in d["outlines"]]))
     if not made:
         raise ParameterError(f"{folder} holds no saved results (mesh.json, bands.json, "
-                             "spectrum.json, field.npz, mode_field.npz)")
+                             "spectrum.json, history.json, best_design.npz, field.npz, "
+                             "mode_field.npz)")
     for p in made:
         print(f"  wrote {p}")
     return 0
@@ -285,7 +293,7 @@ def cmd_optimize(args) -> int:
                             fitness=result.best_fitness)
         viz.plot_design(result.best_design, out / "best_design.png",
                         title=f"best design, E/E_ref = {result.best_fitness:.4g}")
-        viz.plot_history(result.history, out / "history.png")
+        viz.plot_history(json.loads((out / "history.json").read_text()), out / "history.png")
         (out / "result.json").write_text(json.dumps(result.to_dict(), indent=1))
     _say(comm, f"  wrote {out}/best_design.npz/.png, history.json/.png, result.json")
     if not args.no_spectrum:

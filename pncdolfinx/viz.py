@@ -379,19 +379,45 @@ def render_field_pyvista(u, out: str | Path, *, title: str = "|u|") -> Path | No
     return out
 
 
-def plot_history(history: list[dict], out: str | Path, *, title: str = "") -> Path:
-    """GA history: best and mean fitness per generation, feasible fraction."""
+def plot_history(history, out: str | Path, *, title: str = "") -> Path:
+    """GA history: best and mean fitness, feasible fraction and evaluations per second.
+
+    ``history`` is a list of generation entries (one stage) or the content of
+    ``history.json`` (all stages, joined, with the stage boundaries marked and the
+    evaluation rate in a lower panel).
+    """
     plt = _pyplot()
-    g = [h["generation"] for h in history]
-    best = [h["best"] if h["best"] is not None else np.nan for h in history]
-    mean = [h["mean"] if h["mean"] is not None else np.nan for h in history]
-    feas = [h.get("feasible_fraction") or 0.0 for h in history]
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    if isinstance(history, dict):
+        stages = [*history.get("previous", []), history]
+    else:
+        stages = [{"N": None, "history": history, "timing": []}]
+    g, best, mean, feas, rate_g, rate, bounds = [], [], [], [], [], [], []
+    offset = 0
+    for st in stages:
+        h = st["history"]
+        g += [offset + e["generation"] for e in h]
+        best += [e["best"] if e["best"] is not None else np.nan for e in h]
+        mean += [e["mean"] if e["mean"] is not None else np.nan for e in h]
+        feas += [e.get("feasible_fraction") or 0.0 for e in h]
+        for t in st.get("timing", []):
+            rate_g.append(offset + t["generation"])
+            rate.append(t["evaluations_per_second"])
+        bounds.append((offset, st.get("N")))
+        offset += len(h)
+    if rate:
+        fig, (ax, axr) = plt.subplots(2, 1, figsize=(7, 6), sharex=True,
+                                      gridspec_kw={"height_ratios": [3, 1.2]})
+    else:
+        fig, ax = plt.subplots(figsize=(7, 4.2))
     ax.semilogy(g, best, "-", color="k", label="best")
     ax.semilogy(g, mean, "--", color="#1f77b4", label="mean")
-    ax.set_xlabel("generation")
     ax.set_ylabel("fitness E(W) / E_ref(W)")
     ax.grid(alpha=0.3, which="both")
+    for x0, N in bounds:
+        if N is not None:
+            ax.axvline(x0, color="0.5", lw=0.8)
+            ax.text(x0, 1.0, f" {N}x{N}", transform=ax.get_xaxis_transform(), va="bottom",
+                    fontsize=8)
     ax2 = ax.twinx()
     ax2.plot(g, feas, ":", color="#2ca02c", label="feasible fraction")
     ax2.set_ylim(0, 1.05)
@@ -399,5 +425,12 @@ def plot_history(history: list[dict], out: str | Path, *, title: str = "") -> Pa
     lines = ax.get_legend_handles_labels()
     lines2 = ax2.get_legend_handles_labels()
     ax.legend(lines[0] + lines2[0], lines[1] + lines2[1], fontsize=8)
-    ax.set_title(title or "GA history")
+    if rate:
+        axr.plot(rate_g, rate, ".", ms=2, color="#d62728")
+        axr.set_ylabel("new evaluations / s")
+        axr.set_xlabel("generation")
+        axr.grid(alpha=0.3)
+    else:
+        ax.set_xlabel("generation")
+    ax.set_title(title or "GA history", pad=14)
     return _save(fig, out, dpi=120)

@@ -86,6 +86,24 @@ def test_two_stages_refine_the_best(tmp_path):
     assert res.best_design.shape == (8, 8)
     hist = json.loads((tmp_path / "history.json").read_text())
     assert hist["stage"] == 1 and hist["N"] == 8 and len(hist["history"]) == 3
+    # the first stage's history is kept, and every generation's evaluation rate
+    (first,) = hist["previous"]
+    assert first["N"] == 4 and len(first["history"]) == len(first["timing"]) == 4
+    assert len(hist["timing"]) == 3
+    rates = [t["evaluations_per_second"] for t in hist["timing"] + first["timing"]]
+    assert all(r >= 0 for r in rates) and max(rates) > 0  # (4x4 has only 8 designs)
+    assert res.evaluations == first["history"][-1]["n_evaluations"] + res.history[-1][
+        "n_evaluations"]
+    # resumed inside the second stage: the same record
+    part = run(tmp_path / "b", opt, stop_after=5)
+    assert len(part.history) == 1
+    run(tmp_path / "b", opt, resume=True)
+    again = json.loads((tmp_path / "b" / "history.json").read_text())
+    assert again["previous"][0]["history"] == first["history"]
+    assert again["history"] == hist["history"]
+    from pncdolfinx.viz import plot_history
+
+    assert plot_history(hist, tmp_path / "h.png").stat().st_size > 5000
 
 
 SCRIPT = """

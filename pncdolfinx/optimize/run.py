@@ -125,6 +125,14 @@ class OptimizationResult:
                 "N": int(self.best_design.shape[0]), "history": self.history}
 
 
+def _write_history(out: Path, stage: int, N: int, history, timing, previous) -> None:
+    """``history.json``: this stage's GA history and timings, and the completed stages."""
+    tmp = out / "history.json.tmp"
+    tmp.write_text(json.dumps({"stage": stage, "N": N, "history": history, "timing": timing,
+                               "previous": previous}, indent=1))
+    tmp.replace(out / "history.json")
+
+
 def _split(comm, ranks_per_group: int):
     if comm.size % ranks_per_group:
         raise ParameterError(f"{comm.size} MPI ranks cannot be split into groups of "
@@ -174,6 +182,9 @@ def run_optimization(cfg, opt: Optimization, *, comm, outdir, evaluator_factory,
     if isinstance(state, CheckpointError):
         raise state
     stage0 = state["extra"]["stage"] if state else 0
+    # completed stages and per-generation timings: not GA state, kept beside it
+    previous = list(state["extra"].get("previous", [])) if state else []
+    timing: list[dict] = []
     known: dict[str, dict] = {}
     if comm.rank == 0:
         for path in sorted(out.glob("evaluations-*.jsonl")):
@@ -196,6 +207,7 @@ def run_optimization(cfg, opt: Optimization, *, comm, outdir, evaluator_factory,
             if state is not None and state["extra"]["stage"] == stage:
                 # resume inside this stage
                 ga = GeneticAlgorithm.from_state(state["ga"], key=design_key)
+                timing = list(state["extra"].get("timing", []))
                 state = None
             else:
                 ga = GeneticAlgorithm(opt.ga_options(stage), key=design_key)
@@ -233,14 +245,16 @@ def run_optimization(cfg, opt: Optimization, *, comm, outdir, evaluator_factory,
                 feas = [bool((known[k].get("diagnostics") or {}).get("feasible", True))
                         for k in keys]
                 entry = ga.tell(fit, feas)
+                dt = time.perf_counter() - t0
+                rate = len(jobs) / dt if dt > 0 else float("inf")
+                timing.append({"generation": entry["generation"], "new_evaluations": len(jobs),
+                               "seconds": dt, "evaluations_per_second": rate})
                 best_genes, _ = ga.best()
                 save_checkpoint(ckpt, ga, config_key, {
                     "stage": stage, "N": N,
-                    "best_genes": "".join(map(str, best_genes.tolist()))})
-                (out / "history.json").write_text(json.dumps(
-                    {"stage": stage, "N": N, "history": ga.history}, indent=1))
-                dt = time.perf_counter() - t0
-                rate = len(jobs) / dt if dt > 0 else float("inf")
+                    "best_genes": "".join(map(str, best_genes.tolist())),
+                    "timing": timing, "previous": previous})
+                _write_history(out, stage, N, ga.history, timing, previous)
                 left = generations - ga.generation
                 if progress:
                     best_s = "n/a" if entry["best"] is None else f"{entry['best']:.5g}"
@@ -253,6 +267,10 @@ def run_optimization(cfg, opt: Optimization, *, comm, outdir, evaluator_factory,
             done_generations += 1
         if comm.rank == 0:
             carry, _ = ga.best()  # seeds the next, refined stage
+            if ga.generation >= generations and stage + 1 < len(opt.stages()):
+                previous.append({"stage": stage, "N": N, "history": ga.history,
+                                 "timing": timing})
+                timing = []
         if stop_after is not None and done_generations >= stop_after:
             break
     result = None
@@ -261,7 +279,9 @@ def run_optimization(cfg, opt: Optimization, *, comm, outdir, evaluator_factory,
         N = math.isqrt(8 * len(genes) + 1) - 1  # genes = m(m+1)/2, N = 2m
         # the design that was evaluated: the filtered one (islands removed, voids filled)
         result = OptimizationResult(evaluator.prepare(decode(genes, N))[0], float(best),
-                                    ga.history, int(ga.n_evaluations))
+                                    ga.history, int(ga.n_evaluations)
+                                    + sum(p["history"][-1]["n_evaluations"] for p in previous
+                                          if p["history"]))
         if progress:
             progress(f"best fitness {best:.5g} after {ga.n_evaluations} evaluations in "
                      f"{time.perf_counter() - t_start:.1f} s")
