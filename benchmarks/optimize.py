@@ -1,11 +1,15 @@
-"""Optimization benchmark: full-evaluator time split and evaluations per second.
+"""Optimization benchmark: time split per candidate and evaluations per second.
 
-1. Time split (filter, mesh, assemble, solve) of the full evaluator for random feasible
-   designs at N = 30 and N = 60 on the default 21a x 14.7a SH drop filter (serial).
-2. Evaluations per second of one GA generation through the MPI driver on 1 and 2 ranks
-   (same configuration, measured in this run by starting the driver under mpiexec).
+1. Time split of one candidate for random feasible designs at N = 30 and N = 60 on the
+   default 21a x 14.7a SH drop filter (serial): the condensed evaluator (the default:
+   filter, cavity mesh + assembly, solve) and the full evaluator (filter, mesh, assemble,
+   solve).
+2. Evaluations per second through the MPI driver (``pnc optimize``, condensed evaluator,
+   30 x 30) on 1 and 2 ranks, measured in this run by starting the driver under mpiexec:
+   the steady rate (median over generations 1.. of new evaluations / wall time, from
+   ``history.json``) and the rate with the set-up included.
 
-    .venv/bin/python benchmarks/optimize.py [--small] [--designs 3] [--population 4]
+    .venv/bin/python benchmarks/optimize.py [--small] [--designs 3] [--population 20]
 
 ``--small`` uses a 9a x 6.7a device (a quick check of the script itself).
 """
@@ -22,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from pncdolfinx import _stack  # noqa: F401
+from pncdolfinx.optimize.condensed import CondensedEvaluator
 from pncdolfinx.optimize.evaluate import FullEvaluator
 from pncdolfinx.optimize.filters import random_feasible_designs
 from pncdolfinx.params import PML, Cavity, DeviceConfig, Waveguide
@@ -33,16 +38,18 @@ SMALL = {"waveguide": Waveguide(n_cols=9, n_rows=3), "pml": PML(left=6, right=6,
 def time_split(cfg: DeviceConfig, n: int, cache: str) -> None:
     for N in (30, 60):
         c = dataclasses.replace(cfg, cavity=Cavity(N=N, H=2))
-        t0 = time.perf_counter()
-        ev = FullEvaluator(c, "sh", 0.6263142, cache=cache)
-        setup = time.perf_counter() - t0
-        rows = [ev.evaluate(d) for d in random_feasible_designs(N, n)]
-        split = {k: np.mean([r.seconds[k] for r in rows]) for k in
-                 ("filter", "mesh", "assemble", "solve")}
-        total = sum(split.values())
-        print(f"N = {N}: set-up (reference) {setup:.1f} s; per candidate {total:.2f} s = "
-              + ", ".join(f"{k} {v:.3f} s" for k, v in split.items())
-              + f"; fitness {[round(r.fitness, 4) for r in rows]}", flush=True)
+        designs = random_feasible_designs(N, n)
+        for cls, keys in ((CondensedEvaluator, ("filter", "mesh_assemble", "solve")),
+                          (FullEvaluator, ("filter", "mesh", "assemble", "solve"))):
+            t0 = time.perf_counter()
+            ev = cls(c, "sh", 0.6263142, cache=cache)
+            setup = time.perf_counter() - t0
+            rows = [ev.evaluate(d) for d in designs]
+            split = {k: np.mean([r.seconds[k] for r in rows]) for k in keys}
+            total = sum(split.values())
+            print(f"N = {N}, {cls.__name__}: set-up {setup:.1f} s; per candidate "
+                  f"{total:.3f} s = " + ", ".join(f"{k} {v:.3f} s" for k, v in split.items())
+                  + f"; fitness {[round(r.fitness, 4) for r in rows]}", flush=True)
 
 
 DRIVER = """
@@ -59,8 +66,8 @@ if MPI.COMM_WORLD.rank == 0:
 """
 
 
-def eval_rate(small: bool, population: int, cache: str) -> None:
-    toml = [f"[optimize]\nN = 30\ngenerations = 1\nrefine_generations = 0\n"
+def eval_rate(small: bool, population: int, generations: int, cache: str) -> None:
+    toml = [f"[optimize]\nN = 30\ngenerations = {generations}\nrefine_generations = 0\n"
             f"population = {population}\n"]
     if small:
         toml.append("[waveguide]\nn_cols = 9\nn_rows = 3\n[pml]\nleft = 6\nright = 6\n"
@@ -79,9 +86,13 @@ def eval_rate(small: bool, population: int, cache: str) -> None:
                 print(proc.stdout[-2000:], proc.stderr[-2000:])
                 raise SystemExit("driver failed")
             r = json.loads(line[0][7:])
-            rates[n] = r["evaluations"] / r["seconds"]
-            print(f"{n} rank(s): {r['evaluations']} evaluations in {r['seconds']:.1f} s "
-                  f"(set-up included) = {rates[n]:.3f} evaluations/s", flush=True)
+            timing = json.loads((out / "history.json").read_text())["timing"][1:]
+            steady = [t for t in timing if t["new_evaluations"]]
+            rates[n] = float(np.median([t["evaluations_per_second"] for t in steady]))
+            new = sum(t["new_evaluations"] for t in timing)
+            print(f"{n} rank(s): steady {rates[n]:.2f} new evaluations/s (median of "
+                  f"{len(steady)} generations, {new} new evaluations); with set-up: "
+                  f"{r['evaluations']} evaluations in {r['seconds']:.1f} s", flush=True)
         print(f"speed-up 2 ranks / 1 rank: {rates[2] / rates[1]:.2f}")
 
 
@@ -89,12 +100,13 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--small", action="store_true")
     p.add_argument("--designs", type=int, default=3)
-    p.add_argument("--population", type=int, default=4)
+    p.add_argument("--population", type=int, default=20)
+    p.add_argument("--generations", type=int, default=30)
     args = p.parse_args()
     cfg = DeviceConfig(**SMALL) if args.small else DeviceConfig()
     with tempfile.TemporaryDirectory() as cache:
         time_split(cfg, args.designs, cache)
-        eval_rate(args.small, args.population, cache)
+        eval_rate(args.small, args.population, args.generations, cache)
 
 
 if __name__ == "__main__":

@@ -1,10 +1,12 @@
 """GA optimization of an SH drop filter at the paper's W = 0.6263142, H = 2a (Fig. 3b).
 
 Runs the configuration ``examples/optimize_sh_drop.toml`` (the paper's 21a x 14.7a device,
-30 x 30 cavity, 20 individuals x 300 generations, condensed evaluator) through the same
-driver as ``pnc optimize`` (resumable: rerun with ``--resume`` after an interruption), then
-reports the drop efficiency and Q of the optimized cavity from its spectrum. On 2 cores with
-``mpiexec -n 2`` it takes about 15 minutes; ``--generations 3`` makes a quick check.
+20 individuals, 30 x 30 for 500 generations then 60 x 60 for 300, condensed evaluator)
+through the same driver as ``pnc optimize`` (resumable: rerun with ``--resume`` after an
+interruption), then reports the drop efficiency and Q of the optimized cavity from its
+spectrum on the optimizer's mesh (and on the remeshed device, ``remeshed/``). On 2 cores
+with ``mpiexec -n 2`` it takes about 40 minutes; ``--generations 3`` shortens the first
+stage for a quick check.
 
     mpiexec -n 2 .venv/bin/python examples/optimize_sh_drop.py [--generations G] [--resume]
 """
@@ -36,13 +38,16 @@ def main() -> None:
 
     if MPI.COMM_WORLD.rank == 0:
         result = json.loads((Path(args.output) / "result.json").read_text())
-        spec = json.loads((Path(args.output) / "spectrum.json").read_text())
         print(f"best E/E_ref = {result['best_fitness']:.4g} after "
               f"{result['evaluations']} evaluations")
-        for r, est in zip(spec["resonances"], spec["q_estimates"], strict=True):
-            print(f"{r['kind']} at W0 = {r['W0']:.7f}: efficiency {100 * r['efficiency']:.1f}%,"
-                  f" Q = {r['Q']:.4g} (FWHM), {est.get('eigen', {}).get('Q', float('nan')):.4g}"
-                  " (eigenvalue)")
+        for where, path in (("optimizer's mesh", "spectrum.json"),
+                            ("remeshed device", "remeshed/spectrum.json")):
+            spec = json.loads((Path(args.output) / path).read_text())
+            for r, est in zip(spec["resonances"], spec["q_estimates"], strict=True):
+                fits = ", ".join(f"{est[k]['Q']:.4g} ({k})" for k in ("fano", "rational", "eigen")
+                                 if "Q" in est.get(k, {}))
+                print(f"[{where}] {r['kind']} at W0 = {r['W0']:.7f}: efficiency "
+                      f"{100 * r['efficiency']:.1f}%, Q = {r['Q']:.4g} (FWHM), {fits}")
         # headline check: the optimized cavity lowers the output energy at the target
         assert result["best_fitness"] < 1.0, "the GA did not find a dropping cavity"
 
