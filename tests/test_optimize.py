@@ -15,6 +15,7 @@ from conftest import ROOT, run_mpi
 from pncdolfinx.geometry.design import decode, gene_count
 from pncdolfinx.optimize.checkpoint import CheckpointError, design_key
 from pncdolfinx.optimize.evaluate import Evaluation
+from pncdolfinx.optimize.ga import genes_from_string
 from pncdolfinx.optimize.run import Optimization, run_optimization
 from pncdolfinx.params import DeviceConfig, ParameterError
 
@@ -104,6 +105,52 @@ def test_two_stages_refine_the_best(tmp_path):
     from pncdolfinx.viz import plot_history
 
     assert plot_history(hist, tmp_path / "h.png").stat().st_size > 5000
+
+
+class FilteringHamming(HammingEvaluator):
+    """Hamming fitness of the abuttal-filtered design, infeasible below the minimum width."""
+
+    def prepare(self, design):
+        from pncdolfinx.optimize.filters import (
+            abuttal_filter,
+            min_width_pixels,
+            min_width_violation,
+        )
+
+        f = abuttal_filter(design, fill_enclosed=False)
+        return f, design_key(f), min_width_violation(f, min_width_pixels(f.shape[0], 1 / 30))
+
+    def evaluate(self, design):
+        f, key, violation = self.prepare(design)
+        return Evaluation(float(np.sum(f != self.target)) + 100 * violation, not violation,
+                          key=key)
+
+
+def test_second_stage_is_seeded_with_the_refined_filtered_design(tmp_path):
+    from mpi4py import MPI
+
+    from pncdolfinx.geometry.design import refine
+
+    opt = Optimization(N=30, generations=3, refine_generations=1, population=6, seed=0)
+    seen = {}
+
+    def fac(cfg, o, group, N):
+        seen[N] = FilteringHamming(N)
+        return seen[N]
+
+    run_optimization(DeviceConfig(), opt, comm=MPI.COMM_WORLD, outdir=tmp_path,
+                     evaluator_factory=fac, config_key="k")
+    hist = json.loads((tmp_path / "history.json").read_text())
+    best30 = decode(genes_from_string(hist["previous"][0]["history"][-1]["best_genes"]), 30)
+    from pncdolfinx.optimize.checkpoint import load_checkpoint
+
+    state = load_checkpoint(tmp_path / "checkpoint.json", "k")["ga"]
+    seed = decode(genes_from_string(state["history"][0]["best_genes"]), 60)
+    filtered = seen[30].prepare(best30)[0]
+    assert not np.array_equal(filtered, best30)  # the filter changed the raw best genes
+    # the elite of the 60 x 60 stage is the refined filtered design, and it stays feasible
+    assert np.array_equal(seed, refine(filtered, 2))
+    assert seen[60].prepare(seed)[2] == 0
 
 
 SCRIPT = """

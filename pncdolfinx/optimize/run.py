@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pncdolfinx.geometry.design import decode, gene_count
+from pncdolfinx.geometry.design import decode, encode, gene_count
 from pncdolfinx.optimize.checkpoint import (
     CheckpointError,
     EvaluationLog,
@@ -266,7 +266,11 @@ def run_optimization(cfg, opt: Optimization, *, comm, outdir, evaluator_factory,
                              f"{left * dt / 60:.1f} min")
             done_generations += 1
         if comm.rank == 0:
-            carry, _ = ga.best()  # seeds the next, refined stage
+            # the next, refined stage is seeded with the design that was evaluated: the
+            # filtered one (refining the raw genes would turn the isolated pixels the
+            # filter removed into 2 x 2 islands that violate the finer minimum width)
+            best_genes, _ = ga.best()
+            carry = encode(evaluator.prepare(decode(best_genes, N))[0])
             if ga.generation >= generations and stage + 1 < len(opt.stages()):
                 previous.append({"stage": stage, "N": N, "history": ga.history,
                                  "timing": timing})
