@@ -5,7 +5,7 @@ Runs the configuration ``examples/optimize_sh_drop.toml`` (the paper's 21a x 14.
 through the same driver as ``pnc optimize`` (resumable: rerun with ``--resume`` after an
 interruption), then reports the drop efficiency and Q of the optimized cavity from its
 spectrum on the optimizer's mesh (and on the remeshed device, ``remeshed/``). On 2 cores
-with ``mpiexec -n 2`` it takes about 40 minutes; ``--generations 3`` shortens the first
+with ``mpiexec -n 2`` it takes about 35 minutes; ``--generations 3`` shortens the first
 stage for a quick check.
 
     mpiexec -n 2 .venv/bin/python examples/optimize_sh_drop.py [--generations G] [--resume]

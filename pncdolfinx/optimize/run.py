@@ -282,12 +282,12 @@ def run_optimization(cfg, opt: Optimization, *, comm, outdir, evaluator_factory,
         genes, best = ga.best()
         N = math.isqrt(8 * len(genes) + 1) - 1  # genes = m(m+1)/2, N = 2m
         # the design that was evaluated: the filtered one (islands removed, voids filled)
+        total = int(ga.n_evaluations) + sum(p["history"][-1]["n_evaluations"]
+                                            for p in previous if p["history"])
         result = OptimizationResult(evaluator.prepare(decode(genes, N))[0], float(best),
-                                    ga.history, int(ga.n_evaluations)
-                                    + sum(p["history"][-1]["n_evaluations"] for p in previous
-                                          if p["history"]))
+                                    ga.history, total)
         if progress:
-            progress(f"best fitness {best:.5g} after {ga.n_evaluations} evaluations in "
+            progress(f"best fitness {best:.5g} after {total} evaluations (all stages) in "
                      f"{time.perf_counter() - t_start:.1f} s")
     group.Free()
     return comm.bcast(result, root=0)
