@@ -301,6 +301,15 @@ def cmd_optimize(args) -> int:
     return 0
 
 
+def _idle_barrier(comm, poll: float = 0.05) -> None:
+    """A barrier that sleeps while it waits (MPICH's blocking barrier busy-polls a core)."""
+    import time
+
+    req = comm.Ibarrier()
+    while not req.Test():
+        time.sleep(poll)
+
+
 def _optimized_spectrum(args, cfg, opt, design, comm, out: Path) -> None:
     """Spectrum, resonances, Q and field of an optimized cavity around the target.
 
@@ -363,7 +372,7 @@ def _optimized_spectrum(args, cfg, opt, design, comm, out: Path) -> None:
             save_field(glued.last_field, ev.ext.dm.layout, out, "field", comm=MPI.COMM_SELF,
                        title=f"{opt.polarization} |u| at the target W = {W}")
             report(spec, "optimizer's mesh")
-        comm.barrier()
+        _idle_barrier(comm)  # the other ranks wait without spinning a core
         out = out / "remeshed"
         if comm.rank == 0:
             out.mkdir(exist_ok=True)
