@@ -52,3 +52,14 @@ def test_bad_input():
     with pytest.raises(ValueError, match="strictly increasing"):
         find_resonances([0.3, 0.2, 0.4], [1, 0, 1])
     assert find_resonances([0.1, 0.2], [1, 1]) == []
+
+
+def test_crossing_without_a_sign_change_returns_the_sample():
+    # the walk starts below the level (seen on a remeshed optimized cavity's sparse
+    # spectrum): no bracket, so the neighbouring sample, not a brentq error
+    from pncdolfinx.analysis.spectra import _crossing
+
+    W = np.array([0.0, 1.0, 2.0, 3.0])
+    assert _crossing(W, np.array([0.3, 0.2, 0.8, 1.0]), 0, 0.5, 1) == 1.0
+    assert _crossing(W, np.array([1.0, 0.8, 0.2, 0.1]), 0, 0.5, 1) == pytest.approx(
+        1.5, abs=0.3)  # a real crossing is still located between the samples

@@ -119,6 +119,9 @@ def _crossing(W, y, p: int, level: float, step: int) -> float:
     lo, hi = sorted((i, j))
     sl = slice(max(lo - 1, 0), min(hi + 2, len(W)))
     f = PchipInterpolator(W[sl], y[sl] - level)
+    fa, fb = float(f(W[lo])), float(f(W[hi]))
+    if fa * fb > 0 or fa == fb:  # no sign change (the walk started at the level): the sample
+        return float(W[j])
     return float(brentq(f, W[lo], W[hi]))
 
 
