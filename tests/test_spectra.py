@@ -54,9 +54,28 @@ def test_bad_input():
     assert find_resonances([0.1, 0.2], [1, 1]) == []
 
 
+def test_dip_sampled_once_on_its_floor_stays_physical():
+    # the spectrum of a remeshed optimized cavity (25 solves): one sample inside a dip far
+    # narrower than the step. The 1/(y - base) parabola puts its vertex at T = -6.8; a dip
+    # cannot go below 0, so the sample is the extremum (this used to end in a brentq error)
+    W = np.array([0.62443526, 0.62474841, 0.62506157, 0.62537473, 0.62568789, 0.62600104,
+                  0.62612631, 0.62625157, 0.62629541, 0.62630794, 0.62631232, 0.62631357,
+                  0.62631420, 0.62631483, 0.62631608, 0.62632046, 0.62633299, 0.62637683,
+                  0.62650209, 0.62662736, 0.62694051, 0.62725367, 0.62756683, 0.62787999,
+                  0.62819314])
+    T = np.array([0.99936, 0.99926, 0.99909, 0.99874, 0.99776, 0.99253, 0.98390, 0.27997,
+                  0.44643, 0.65335, 0.70382, 0.71655, 0.72265, 0.72859, 0.73999, 0.77534,
+                  0.84674, 0.94431, 0.98861, 0.99525, 0.99853, 0.99917, 0.99940, 0.99950,
+                  0.99956])
+    (r,) = [r for r in find_resonances(W, T) if r.kind == "dip"]
+    assert 0.0 <= r.T0 <= T[7] and 0.0 <= r.efficiency <= 1.0
+    assert r.W0 == W[7]
+    assert W[6] < r.W_left < W[7] < r.W_right < W[-1]
+
+
 def test_crossing_without_a_sign_change_returns_the_sample():
-    # the walk starts below the level (seen on a remeshed optimized cavity's sparse
-    # spectrum): no bracket, so the neighbouring sample, not a brentq error
+    # a peak narrower than the step whose vertex stands more than twice as high as its
+    # best sample: the half level lies above sample p, and the next sample bounds the width
     from pncdolfinx.analysis.spectra import _crossing
 
     W = np.array([0.0, 1.0, 2.0, 3.0])

@@ -67,7 +67,8 @@ def find_resonances(W, T, *, prominence: float = 0.05) -> list[Resonance]:
         pk, props = find_peaks(y, prominence=prominence)
         for p, prom in zip(pk, props["prominences"], strict=True):
             base = y[p] - prom
-            w0, top = _extremum(W, y, p, base)
+            # a dip cannot go below T = 0 (y = -T <= 0); a peak has no such bound
+            w0, top = _extremum(W, y, p, base, cap=0.0 if kind == "dip" else np.inf)
             level = base + 0.5 * (top - base)
             wl = _crossing(W, y, p, level, -1)
             wr = _crossing(W, y, p, level, +1)
@@ -81,12 +82,13 @@ def find_resonances(W, T, *, prominence: float = 0.05) -> list[Resonance]:
     return sorted(out, key=lambda r: r.W0)
 
 
-def _extremum(W, y, p: int, base: float) -> tuple[float, float]:
+def _extremum(W, y, p: int, base: float, cap: float = np.inf) -> tuple[float, float]:
     """Position and height of a line's extremum between samples.
 
     Near a Lorentzian extremum 1/(y - base) is a parabola in W: its vertex through the
     three samples around sample p gives the true top even when no sample hits it. Falls
-    back to the sample when that parabola is not sensible (edge, Fano-like asymmetry).
+    back to the sample when that parabola is not sensible (edge, Fano-like asymmetry, or a
+    top above ``cap``, e.g. a dip extrapolated below T = 0 from one sample on its floor).
     """
     if p == 0 or p == len(W) - 1:
         return float(W[p]), float(y[p])
@@ -99,7 +101,7 @@ def _extremum(W, y, p: int, base: float) -> tuple[float, float]:
         return float(W[p]), float(y[p])
     wv = -c1 / (2 * c2)
     gv = c0 - c1**2 / (4 * c2)
-    if not (w[0] < wv < w[2]) or gv <= 0 or base + 1.0 / gv < y[p]:
+    if not (w[0] < wv < w[2]) or gv <= 0 or not y[p] <= base + 1.0 / gv <= cap:
         return float(W[p]), float(y[p])
     return float(wv), float(base + 1.0 / gv)
 
@@ -120,7 +122,10 @@ def _crossing(W, y, p: int, level: float, step: int) -> float:
     sl = slice(max(lo - 1, 0), min(hi + 2, len(W)))
     f = PchipInterpolator(W[sl], y[sl] - level)
     fa, fb = float(f(W[lo])), float(f(W[hi]))
-    if fa * fb > 0 or fa == fb:  # no sign change (the walk started at the level): the sample
+    if fa * fb > 0 or fa == fb:
+        # the walk started below the level: the vertex between samples stands more than
+        # twice as high as sample p (a line narrower than the step); the crossing lies
+        # beyond p, and the next sample bounds it
         return float(W[j])
     return float(brentq(f, W[lo], W[hi]))
 
