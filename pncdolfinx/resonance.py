@@ -12,7 +12,7 @@ file for ParaView.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -81,9 +81,8 @@ def find_modes(cfg: DeviceConfig, search: ModeSearch, *, comm=None, cache=None,
 
     from pncdolfinx.analysis.symmetry import symmetry_characters
     from pncdolfinx.geometry.layouts import point_defect
-    from pncdolfinx.meshing import create_mesh
-    from pncdolfinx.solvers.harmonic import HarmonicProblem
     from pncdolfinx.solvers.modes import ModeNotFoundError, complex_modes
+    from pncdolfinx.spectrum import harmonic_problem
 
     comm = comm or MPI.COMM_WORLD
     check_in_gap(cfg, search.polarization, search.W_target, comm=comm, cache=cache)
@@ -92,9 +91,7 @@ def find_modes(cfg: DeviceConfig, search: ModeSearch, *, comm=None, cache=None,
                               pml=search.pml_cells)
     else:
         layout = cfg.layout()
-    dm = create_mesh(layout, cfg.resolution, comm, cache=cache)
-    hp = HarmonicProblem(dm, polarization=search.polarization, lam_hat=cfg.material.lam_hat,
-                         pml=replace(cfg.pml), degree=cfg.resolution.degree)
+    hp = harmonic_problem(cfg, layout, search.polarization, comm=comm, cache=cache)
     window = 0.02
     modes = complex_modes(hp, search.W_target, nev=search.nev, window=window)
     near = [m for m in modes if abs(m.W.real - search.W_target) <= window * search.W_target]

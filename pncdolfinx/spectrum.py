@@ -32,7 +32,9 @@ __all__ = [
     "check_pml",
     "compute_spectrum",
     "eigen_estimates",
+    "harmonic_problem",
     "measure",
+    "reference_problem",
 ]
 
 
@@ -52,21 +54,16 @@ class DeviceModel:
                  reference: bool = True, force: float = 1.0):
         from mpi4py import MPI
 
-        from pncdolfinx.meshing import create_mesh
-        from pncdolfinx.solvers.harmonic import HarmonicProblem
-
         self.cfg, self.polarization, self.force = cfg, polarization, force
         self.comm = comm or MPI.COMM_WORLD
-        lay = cfg.layout()
-        self.mesh = create_mesh(lay, cfg.resolution, self.comm, cache=cache)
-        kw = {"polarization": polarization, "lam_hat": cfg.material.lam_hat, "pml": cfg.pml,
-              "degree": cfg.resolution.degree, "force": force}
-        self.device = HarmonicProblem(self.mesh, **kw)
+        self.device = harmonic_problem(cfg, cfg.layout(), polarization, comm=self.comm,
+                                       cache=cache, force=force)
+        self.mesh = self.device.dm
         self.reference = None
         if reference:
-            ref = drop_filter(cfg, with_cavity=False)
-            self.ref_mesh = create_mesh(ref, cfg.resolution, self.comm, cache=cache)
-            self.reference = HarmonicProblem(self.ref_mesh, **kw)
+            self.reference = reference_problem(cfg, polarization, comm=self.comm, cache=cache,
+                                               force=force)
+            self.ref_mesh = self.reference.dm
 
     @property
     def dofs(self) -> int:
@@ -92,6 +89,24 @@ class DeviceModel:
             self.last_reference_field = ur
         self.last_field = u
         return out
+
+
+def harmonic_problem(cfg: DeviceConfig, layout, polarization: str, *, comm, cache=None,
+                     force: float = 1.0):
+    """Mesh ``layout`` at the resolution of ``cfg`` and set up its harmonic problem."""
+    from pncdolfinx.meshing import create_mesh
+    from pncdolfinx.solvers.harmonic import HarmonicProblem
+
+    dm = create_mesh(layout, cfg.resolution, comm, cache=cache)
+    return HarmonicProblem(dm, polarization=polarization, lam_hat=cfg.material.lam_hat,
+                           pml=cfg.pml, degree=cfg.resolution.degree, force=force)
+
+
+def reference_problem(cfg: DeviceConfig, polarization: str, *, comm, cache=None,
+                      force: float = 1.0):
+    """Harmonic problem of the reference device: a normal lattice cell for the cavity."""
+    return harmonic_problem(cfg, drop_filter(cfg, with_cavity=False), polarization,
+                            comm=comm, cache=cache, force=force)
 
 
 def measure(hp, u, om: float, suffix: str = "") -> dict[str, float]:
@@ -345,15 +360,10 @@ def check_pml(cfg: DeviceConfig, polarization: str, W_list, *, comm=None, cache=
     """
     from mpi4py import MPI
 
-    from pncdolfinx.meshing import create_mesh
-    from pncdolfinx.solvers.harmonic import HarmonicProblem
     from pncdolfinx.solvers.sampling import sample
 
     comm = comm or MPI.COMM_WORLD
-    lay = drop_filter(cfg, with_cavity=False)
-    dm = create_mesh(lay, cfg.resolution, comm, cache=cache)
-    hp = HarmonicProblem(dm, polarization=polarization, lam_hat=cfg.material.lam_hat,
-                         pml=cfg.pml, degree=cfg.resolution.degree)
+    hp = reference_problem(cfg, polarization, comm=comm, cache=cache)
     n_cols = cfg.waveguide.n_cols
     first = int(np.ceil(cfg.ports.gamma_in_x))
     cells = np.arange(first, n_cols - 2)

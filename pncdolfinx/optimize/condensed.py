@@ -113,17 +113,14 @@ class CondensedEvaluator(Evaluator):
 
     # ------------------------------------------------------------------ exterior
     def _build_exterior(self) -> None:
-        from pncdolfinx.meshing import create_mesh
-        from pncdolfinx.solvers.harmonic import HarmonicProblem
+        from pncdolfinx.spectrum import harmonic_problem
 
         empty = replace(self.cfg, cavity=replace(self.cfg.cavity,
                                                  design=np.zeros((self.N, self.N))))
         self.ext_layout = replace(empty.layout(), boundary_segments=self.n_seg)
         self.cell = self.ext_layout.cavities[0]
-        dm = create_mesh(self.ext_layout, self.cfg.resolution, self.comm, cache=self.mesh_cache)
-        self.ext = HarmonicProblem(dm, polarization=self.polarization,
-                                   lam_hat=self.cfg.material.lam_hat, pml=self.cfg.pml,
-                                   degree=self.cfg.resolution.degree)
+        self.ext = harmonic_problem(self.cfg, self.ext_layout, self.polarization,
+                                    comm=self.comm, cache=self.mesh_cache)
         coords, self.bs = _scalar_dofs(self.ext.V)
         gamma = np.flatnonzero(_boundary_mask(coords, self.cell.rect))
         self.gamma = gamma
@@ -360,9 +357,7 @@ class GluedDevice:
 
     def __init__(self, evaluator: CondensedEvaluator, design: np.ndarray, *,
                  reference: bool = True):
-        from pncdolfinx.geometry.layouts import drop_filter
-        from pncdolfinx.meshing import create_mesh
-        from pncdolfinx.solvers.harmonic import HarmonicProblem
+        from pncdolfinx.spectrum import reference_problem
 
         ev = self.ev = evaluator
         self.comm = ev.comm
@@ -372,12 +367,8 @@ class GluedDevice:
         self.K_e, self.M_e = _to_scipy(ev.ext.K), _to_scipy(ev.ext.M)
         self.reference = None
         if reference:
-            cfg = ev.cfg
-            ref = create_mesh(drop_filter(cfg, with_cavity=False), cfg.resolution, self.comm,
-                              cache=ev.mesh_cache)
-            self.reference = HarmonicProblem(ref, polarization=ev.polarization,
-                                             lam_hat=cfg.material.lam_hat, pml=cfg.pml,
-                                             degree=cfg.resolution.degree)
+            self.reference = reference_problem(ev.cfg, ev.polarization, comm=self.comm,
+                                               cache=ev.mesh_cache)
 
     @property
     def dofs(self) -> int:

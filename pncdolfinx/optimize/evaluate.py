@@ -47,14 +47,10 @@ class Evaluation:
 
 def reference_energy(cfg: DeviceConfig, polarization: str, W: float, *, comm, cache=None):
     """E(W) of the reference device (a normal lattice cell in place of the cavity)."""
-    from pncdolfinx.geometry.layouts import drop_filter
-    from pncdolfinx.meshing import create_mesh
-    from pncdolfinx.solvers.harmonic import HarmonicProblem
+    from pncdolfinx.spectrum import reference_problem
 
     omega = float(omega_hat_from_W(W))
-    ref = create_mesh(drop_filter(cfg, with_cavity=False), cfg.resolution, comm, cache=cache)
-    hp = HarmonicProblem(ref, polarization=polarization, lam_hat=cfg.material.lam_hat,
-                         pml=cfg.pml, degree=cfg.resolution.degree)
+    hp = reference_problem(cfg, polarization, comm=comm, cache=cache)
     E = hp.area_flux(hp.solve(omega), omega, "sigma_out")
     if not E > 0:
         raise ParameterError(f"the reference guide carries no power at W = {W} "

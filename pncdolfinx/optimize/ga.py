@@ -244,7 +244,7 @@ class GeneticAlgorithm:
         if not isinstance(self.options, GAOptions):
             raise TypeError("options must be a GAOptions")
         self.key = key if key is not None else genes_to_string
-        self._seen: set[str] = set()  # digests of every design put into a population
+        self._seen: set[str] = set()  # digests of the designs put into a population
         self.rng = np.random.Generator(np.random.PCG64(self.options.seed))
         self.generation = 0
         self.n_genes = 0
@@ -287,12 +287,10 @@ class GeneticAlgorithm:
             pop[: seeds.shape[0]] = seeds
         self.n_genes = int(n_genes)
         self.population = pop
-        n_seeds = 0 if seed_genes is None else seeds.shape[0]
-        self._seen.update(_digest(self.key(g)) for g in pop[:n_seeds])
-        if self.options.unique:
+        if self.options.unique:  # the seen set is kept only for the novelty rule
+            n_seeds = 0 if seed_genes is None else seeds.shape[0]
+            self._seen.update(_digest(self.key(g)) for g in pop[:n_seeds])
             self._make_new(pop[n_seeds:])  # random individuals: distinct designs
-        else:
-            self._seen.update(_digest(self.key(g)) for g in pop[n_seeds:])
         self.fitness = np.full(P, np.nan)
         self.feasible = np.full(P, None, dtype=object)
         return pop.copy()
