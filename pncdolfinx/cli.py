@@ -354,7 +354,6 @@ def _optimized_spectrum(args, cfg, opt, design, comm, out: Path) -> None:
     if opt.evaluator == "condensed":
         from pncdolfinx.optimize.condensed import CondensedEvaluator
 
-        spec = None
         if comm.rank == 0:
             c = dataclasses.replace(cfg, cavity=dataclasses.replace(
                 cfg.cavity, N=design.shape[0], design=None))
