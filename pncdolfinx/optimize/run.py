@@ -222,12 +222,16 @@ def run_optimization(cfg, opt: Optimization, *, comm, outdir, evaluator_factory,
             if comm.rank == 0:
                 genes = ga.ask()
                 designs = [decode(g, N) for g in genes]
-                keys = [evaluator.prepare(d)[1] for d in designs]
-                todo = {}
-                for k, d in zip(keys, designs, strict=True):
+                prepared = [evaluator.prepare(d) for d in designs]
+                keys = [k for _, k, _ in prepared]
+                todo, solve = {}, {}
+                for (_, k, violation), d in zip(prepared, designs, strict=True):
                     if k not in known and k not in todo:
                         todo[k] = d
-                jobs = list(todo.items())
+                        solve[k] = not violation
+                # designs that will be solved first, so the round-robin below deals them
+                # evenly; infeasible ones cost nothing (penalty only)
+                jobs = sorted(todo.items(), key=lambda kd: not solve[kd[0]])
             jobs = comm.bcast(jobs, root=0)
             mine = [(k, d) for i, (k, d) in enumerate(jobs) if i % n_groups == color]
             results = {}
