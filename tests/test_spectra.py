@@ -57,7 +57,7 @@ def test_bad_input():
 def test_dip_sampled_once_on_its_floor_stays_physical():
     # the spectrum of a remeshed optimized cavity (25 solves): one sample inside a dip far
     # narrower than the step. The 1/(y - base) parabola puts its vertex at T = -6.8; a dip
-    # cannot go below 0, so the sample is the extremum (this used to end in a brentq error)
+    # cannot go below 0, so its floor is held there (this used to end in a brentq error)
     W = np.array([0.62443526, 0.62474841, 0.62506157, 0.62537473, 0.62568789, 0.62600104,
                   0.62612631, 0.62625157, 0.62629541, 0.62630794, 0.62631232, 0.62631357,
                   0.62631420, 0.62631483, 0.62631608, 0.62632046, 0.62633299, 0.62637683,
@@ -69,8 +69,8 @@ def test_dip_sampled_once_on_its_floor_stays_physical():
                   0.99956])
     (r,) = [r for r in find_resonances(W, T) if r.kind == "dip"]
     assert 0.0 <= r.T0 <= T[7] and 0.0 <= r.efficiency <= 1.0
-    assert r.W0 == W[7]
-    assert W[6] < r.W_left < W[7] < r.W_right < W[-1]
+    assert W[6] < r.W0 < W[8]
+    assert W[6] < r.W_left < r.W0 < r.W_right < W[-1]
 
 
 def test_crossing_without_a_sign_change_returns_the_sample():

@@ -67,7 +67,7 @@ def find_resonances(W, T, *, prominence: float = 0.05) -> list[Resonance]:
         pk, props = find_peaks(y, prominence=prominence)
         for p, prom in zip(pk, props["prominences"], strict=True):
             base = y[p] - prom
-            # a dip cannot go below T = 0 (y = -T <= 0); a peak has no such bound
+            # a dip's floor is held at T = 0 (y = -T <= 0); a peak has no such bound
             w0, top = _extremum(W, y, p, base, cap=0.0 if kind == "dip" else np.inf)
             level = base + 0.5 * (top - base)
             wl = _crossing(W, y, p, level, -1)
@@ -87,8 +87,9 @@ def _extremum(W, y, p: int, base: float, cap: float = np.inf) -> tuple[float, fl
 
     Near a Lorentzian extremum 1/(y - base) is a parabola in W: its vertex through the
     three samples around sample p gives the true top even when no sample hits it. Falls
-    back to the sample when that parabola is not sensible (edge, Fano-like asymmetry, or a
-    top above ``cap``, e.g. a dip extrapolated below T = 0 from one sample on its floor).
+    back to the sample when that parabola is not sensible (edge, Fano-like asymmetry). The
+    top is held at ``cap`` (a dip cannot go below T = 0), which matters when one sample on
+    a dip's floor extrapolates far below it.
     """
     if p == 0 or p == len(W) - 1:
         return float(W[p]), float(y[p])
@@ -101,9 +102,9 @@ def _extremum(W, y, p: int, base: float, cap: float = np.inf) -> tuple[float, fl
         return float(W[p]), float(y[p])
     wv = -c1 / (2 * c2)
     gv = c0 - c1**2 / (4 * c2)
-    if not (w[0] < wv < w[2]) or gv <= 0 or not y[p] <= base + 1.0 / gv <= cap:
+    if not (w[0] < wv < w[2]) or gv <= 0 or base + 1.0 / gv < y[p]:
         return float(W[p]), float(y[p])
-    return float(wv), float(base + 1.0 / gv)
+    return float(wv), float(min(base + 1.0 / gv, cap))
 
 
 def _crossing(W, y, p: int, level: float, step: int) -> float:
