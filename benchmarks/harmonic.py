@@ -16,6 +16,7 @@ import time
 from mpi4py import MPI
 
 from pncdolfinx import _stack  # noqa: F401
+from pncdolfinx.geometry.devices import device_layout
 from pncdolfinx.meshing import create_mesh
 from pncdolfinx.params import DeviceConfig, omega_hat_from_W
 from pncdolfinx.solvers.harmonic import HarmonicProblem
@@ -38,7 +39,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as cache:
         cache = comm.bcast(cache)
         t0 = time.perf_counter()
-        dm = create_mesh(cfg.layout(), cfg.resolution, comm, cache=cache)
+        dm = create_mesh(device_layout(cfg), cfg.resolution, comm, cache=cache)
         say(f"ranks {comm.size}; mesh {dm.mesh.topology.index_map(2).size_global} triangles "
             f"in {time.perf_counter() - t0:.1f} s")
         for pol in args.polarizations:

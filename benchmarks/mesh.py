@@ -15,13 +15,14 @@ import numpy as np
 
 from pncdolfinx import _stack  # noqa: F401
 from pncdolfinx.geometry import design as dz
+from pncdolfinx.geometry.devices import device_layout
 from pncdolfinx.geometry.layouts import drop_filter
 from pncdolfinx.meshing import create_mesh
 from pncdolfinx.params import Cavity, DeviceConfig, Resolution, Waveguide
 
 
 def run(cfg: DeviceConfig, cache: str, label: str) -> None:
-    layout = cfg.layout()
+    layout = device_layout(cfg)
     t0 = time.perf_counter()
     dm = create_mesh(layout, cfg.resolution, cache=cache)
     total = time.perf_counter() - t0

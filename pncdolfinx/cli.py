@@ -23,6 +23,7 @@ import sys
 import time
 from pathlib import Path
 
+from pncdolfinx.geometry.devices import device_layout
 from pncdolfinx.params import ParameterError
 
 __all__ = ["main"]
@@ -55,7 +56,7 @@ def cmd_mesh(args) -> int:
 
     comm = _comm()
     cfg = load_config(args.config)
-    layout = cfg.layout()
+    layout = device_layout(cfg)
     out = _outdir(args, comm)
     from pncdolfinx.meshing import create_mesh
 
@@ -281,7 +282,7 @@ def cmd_optimize(args) -> int:
         c = dataclasses.replace(cfg_, cavity=dataclasses.replace(cfg_.cavity, N=N, design=None))
         cls = CondensedEvaluator if opt_.evaluator == "condensed" else FullEvaluator
         return cls(c, opt_.polarization, opt_.W, comm=group, cache=args.cache,
-                   e_star=opt_.e_star)
+                   e_star=opt_.e_star, port=opt_.port, goal=opt_.goal)
 
     result = run_optimization(cfg, opt, comm=comm, outdir=out, evaluator_factory=factory,
                               resume=args.resume, config_key=key,
@@ -325,13 +326,13 @@ def _optimized_spectrum(args, cfg, opt, design, comm, out: Path) -> None:
     import numpy as np
     from mpi4py import MPI
 
-    from pncdolfinx.params import Cavity, Sweep, omega_hat_from_W
+    from pncdolfinx.optimize.evaluate import with_design
+    from pncdolfinx.params import Sweep, omega_hat_from_W
     from pncdolfinx.resonance import save_field
     from pncdolfinx.spectrum import DeviceModel, compute_spectrum
     from pncdolfinx.viz import plot_spectrum
 
-    best_cfg = dataclasses.replace(cfg, cavity=Cavity(N=design.shape[0], H=cfg.cavity.H,
-                                                      column=cfg.cavity.column, design=design))
+    best_cfg = with_design(cfg, design)
     W = opt.W
     sweep = Sweep(polarization=opt.polarization, W_min=W * 0.997, W_max=W * 1.003,
                   n_points=13, max_solves=60)
@@ -358,7 +359,8 @@ def _optimized_spectrum(args, cfg, opt, design, comm, out: Path) -> None:
             c = dataclasses.replace(cfg, cavity=dataclasses.replace(
                 cfg.cavity, N=design.shape[0], design=None))
             ev = CondensedEvaluator(c, opt.polarization, W, comm=MPI.COMM_SELF,
-                                    cache=args.cache, e_star=opt.e_star)
+                                    cache=args.cache, e_star=opt.e_star, port=opt.port,
+                                    goal=opt.goal)
             glued = ev.glued_device(design)
             say(f"spectrum on the optimizer's mesh ({glued.dofs} dofs, serial)")
             spec = compute_spectrum(best_cfg, dataclasses.replace(sweep, eigen=False),

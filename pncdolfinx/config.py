@@ -32,6 +32,20 @@ A config file has an optional top-level ``device`` key and one table per paramet
     [resolution]
     h_bulk = 0.1
 
+Device families other than the drop filter add their own table, named as the family
+(:data:`pncdolfinx.geometry.devices.FAMILIES`)::
+
+    device = "raising_filter"
+    [raising_filter]                # RaisingFilter: D, cavities, spacing, offset
+
+    device = "t_splitter"
+    [t_splitter]                    # TSplitter: junction, n_right, cavity, gap, port_offset
+
+    device = "hetero"
+    [hetero]                        # Hetero: split, incidence
+    [hetero.lattice]                # the right section's lattice (e.g. inclusion = "resonant")
+    [hetero.cavity]                 # the right section's cavity (N, H, column, design)
+
 Unknown tables and keys are refused with a message listing the valid ones; values are
 validated by the dataclasses (:mod:`pncdolfinx.params`).
 """
@@ -45,6 +59,7 @@ from pathlib import Path
 import numpy as np
 
 from pncdolfinx.geometry.design import checkerboard
+from pncdolfinx.geometry.devices import FAMILIES
 from pncdolfinx.optimize.run import Optimization
 from pncdolfinx.params import (
     PML,
@@ -135,6 +150,11 @@ def _build(section: str, cls, table, source: str, base_dir: Path | None):
         raise ConfigError(f"{source}: unknown key(s) {', '.join(map(repr, unknown))} in "
                           f"[{section}]; valid keys: {', '.join(valid)}")
     kwargs = dict(table)
+    for f in dataclasses.fields(cls):  # sub-tables, e.g. [hetero.lattice]
+        sub = SECTIONS.get(f.name)
+        if sub is not None and f.name in kwargs and cls not in SECTIONS.values():
+            kwargs[f.name] = _build(f"{section}.{f.name}", sub, kwargs[f.name], source,
+                                    base_dir)
     if cls is Cavity and "design" in kwargs:
         kwargs["design"] = parse_design(kwargs["design"], int(kwargs.get("N", Cavity.N)),
                                         base_dir)
@@ -146,12 +166,25 @@ def _build(section: str, cls, table, source: str, base_dir: Path | None):
         raise ConfigError(f"{source}: [{section}] {e}") from e
 
 
+def _family_tables() -> dict[str, str]:
+    return {f.table: f.name for f in FAMILIES.values() if f.table}
+
+
 def _check_tables(data: dict, source: str) -> None:
-    unknown = sorted(set(data) - set(SECTIONS) - set(STUDIES) - set(_TOP_KEYS))
+    tables = _family_tables()
+    unknown = sorted(set(data) - set(SECTIONS) - set(STUDIES) - set(_TOP_KEYS) - set(tables))
     if unknown:
         raise ConfigError(f"{source}: unknown table(s) or key(s) {', '.join(map(repr, unknown))};"
-                          f" valid tables: {', '.join([*SECTIONS, *STUDIES])}; valid top-level "
-                          f"keys: {', '.join(_TOP_KEYS)}")
+                          f" valid tables: {', '.join([*SECTIONS, *STUDIES, *tables])}; valid "
+                          f"top-level keys: {', '.join(_TOP_KEYS)}")
+    device = data.get("device", "drop_filter")
+    if not isinstance(device, str) or device not in FAMILIES:
+        raise ConfigError(f"{source}: device = {device!r} is not a device family; known: "
+                          f"{', '.join(FAMILIES)}")
+    for table, family in tables.items():
+        if table in data and family != device:
+            raise ConfigError(f"{source}: table [{table}] belongs to device = {family!r}, but "
+                              f"device = {device!r}")
 
 
 def config_from_dict(data: dict, *, source: str = "<dict>",
@@ -166,8 +199,13 @@ def config_from_dict(data: dict, *, source: str = "<dict>",
     _check_tables(data, source)
     parts = {name: _build(name, cls, data[name], source, base_dir)
              for name, cls in SECTIONS.items() if name in data}
+    device = data.get("device", "drop_filter")
+    fam = FAMILIES[device]
+    if fam.options is not None:
+        parts["options"] = _build(fam.table, fam.options, data.get(fam.table, {}), source,
+                                  base_dir)
     try:
-        return DeviceConfig(device=data.get("device", "drop_filter"), **parts)
+        return DeviceConfig(device=device, **parts)
     except ParameterError as e:
         raise ConfigError(f"{source}: {e}") from e
 

@@ -65,7 +65,7 @@ def mesh_key(layout: Layout, resolution: Resolution) -> str:
 
     res = asdict(resolution)
     res.pop("degree")  # the FE degree does not change the mesh
-    blob = json.dumps({"layout": layout.key(), "resolution": res, "format": MESH_FORMAT,
+    blob = json.dumps({"layout": layout.geometry_key(), "resolution": res, "format": MESH_FORMAT,
                        "gmsh": gmsh.__version__}, sort_keys=True, default=float)
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
@@ -143,6 +143,12 @@ def _size_fields(layout: Layout, res: Resolution, r: float) -> None:
         h = min(res.h_bulk, width / res.ligament_elements)
         fields.append(_threshold(pts, h, res.h_bulk, 0.5 * neck,
                                  0.5 * neck + 4.0 * (res.h_bulk - h) + 1e-3))
+    narrow = [p for x, y, inc in layout.inclusions() for p in inc.narrow_places(x, y)]
+    for width in sorted({round(p[2], 9) for p in narrow}):  # bridges inside the inclusions
+        pts = np.array([p for p in narrow if abs(p[2] - width) < 1e-9])
+        h = min(res.h_bulk, width / res.ligament_elements)
+        fields.append(_threshold(pts, h, res.h_bulk, 0.5 * width + h,
+                                 0.5 * width + h + 4.0 * (res.h_bulk - h) + 1e-3))
     if layout.lines:  # flux lines: stresses on them converge as h^p, so halve h there
         h = 0.5 * res.h_bulk
         pts = np.concatenate([np.linspace([g.x0, g.y0], [g.x1, g.y1],
@@ -290,8 +296,8 @@ def build_model(layout: Layout, resolution: Resolution) -> dict[str, dict[str, i
     surfaces = [(2, _rect(occ, r)) for r in tiles]
     if len(surfaces) > 1:
         surfaces, _ = occ.fragment(surfaces[:1], surfaces[1:])
-    centres, radii = layout.holes()
-    tools = [(2, occ.addDisk(x, y, 0.0, r, r)) for (x, y), r in zip(centres, radii, strict=True)]
+    _centres, radii = layout.holes()
+    tools = [t for x, y, inc in layout.inclusions() for t in inc.cut_tools(occ, x, y)]
     for c in layout.cavities:
         tools += [(2, _rect(occ, r)) for r in c.vacuum_rects()]
     if tools:

@@ -15,50 +15,43 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from pncdolfinx.validation import (
+    ParameterError,
+    check,
+    check_count,
+    check_positive,
+    check_whole_cells,
+    is_finite,
+)
+
 __all__ = [
+    "INCLUSIONS",
     "PML",
     "W_DEFINITION",
     "Bands",
     "Cavity",
     "DeviceConfig",
+    "Hetero",
     "Lattice",
     "Material",
     "ModeSearch",
     "ParameterError",
     "Ports",
+    "RaisingFilter",
     "Resolution",
     "Sweep",
+    "TSplitter",
     "W_from_omega_hat",
     "Waveguide",
     "omega_hat_from_W",
 ]
 
 
-class ParameterError(ValueError):
-    """A parameter is out of its allowed range; the message names field, value and range."""
-
-
-def _check(cls: str, name: str, value, ok: bool, allowed: str) -> None:
-    if not ok:
-        raise ParameterError(f"{cls}.{name} = {value!r} is invalid: {allowed}")
-
-
-def _finite(x) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
-
-
-def _positive(cls: str, name: str, value) -> None:
-    _check(cls, name, value, _finite(value) and value > 0, "must be a finite number > 0")
-
-
-def _whole_cells(cls: str, name: str, value, minimum: int = 0) -> None:
-    _check(
-        cls,
-        name,
-        value,
-        _finite(value) and value >= minimum and abs(value - round(value)) < 1e-9,
-        f"must be a whole number of lattice cells >= {minimum}",
-    )
+_check = check
+_finite = is_finite
+_positive = check_positive
+_whole_cells = check_whole_cells
+_count = check_count
 
 
 # --------------------------------------------------------------------------- frequency unit
@@ -143,17 +136,30 @@ class Material:
 DEFAULT_R_OVER_A = 0.4748
 
 
+#: Unit-cell inclusions: a circular vacuum hole, or the locally resonant cell (a solid lump
+#: inside the hole, held to the matrix by four narrow bridges along x and y).
+INCLUSIONS = ("hole", "resonant")
+
+
 @dataclass(frozen=True)
 class Lattice:
-    """Square lattice of circular vacuum holes.
+    """Square lattice of inclusions: circular vacuum holes, or locally resonant cells.
 
     Args:
         a: lattice constant [m] (only sets the physical frequency scale).
         r_over_a: hole radius in units of a; holes must not touch: 0 < r/a < 0.5.
+        inclusion: ``"hole"`` (a circular vacuum hole) or ``"resonant"`` (a solid lump of
+            radius ``core_r_over_a`` inside the hole, joined to the matrix by four bridges of
+            width ``bridge_width`` along x and y).
+        core_r_over_a: radius of the resonant cell's lump (0 < core < r).
+        bridge_width: width of the resonant cell's bridges (0 < width < core radius).
     """
 
     a: float = 1.0e-2
     r_over_a: float = DEFAULT_R_OVER_A
+    inclusion: str = "hole"
+    core_r_over_a: float = 0.0
+    bridge_width: float = 0.0
 
     def __post_init__(self):
         _positive("Lattice", "a", self.a)
@@ -165,11 +171,29 @@ class Lattice:
             "the hole radius must satisfy 0 < r/a < 0.5 (r >= a/2 makes neighbouring holes "
             "overlap and the solid fall apart)",
         )
+        _check("Lattice", "inclusion", self.inclusion, self.inclusion in INCLUSIONS,
+               f"choose from {', '.join(INCLUSIONS)}")
+        if self.inclusion == "resonant":
+            _check("Lattice", "core_r_over_a", self.core_r_over_a,
+                   _finite(self.core_r_over_a) and 0 < self.core_r_over_a < self.r_over_a,
+                   f"the lump must fit inside the hole: 0 < core_r_over_a < r_over_a = "
+                   f"{self.r_over_a}")
+            _check("Lattice", "bridge_width", self.bridge_width,
+                   _finite(self.bridge_width) and 0 < self.bridge_width < self.core_r_over_a,
+                   f"the bridges must be narrower than the lump: 0 < bridge_width < "
+                   f"core_r_over_a = {self.core_r_over_a}")
 
     @property
     def ligament(self) -> float:
         """Narrowest solid width between neighbouring holes, in units of a."""
         return 1.0 - 2.0 * self.r_over_a
+
+    @property
+    def min_feature(self) -> float:
+        """Narrowest solid or vacuum width of the unit cell (ligament, bridge, annulus)."""
+        if self.inclusion == "resonant":
+            return min(self.ligament, self.bridge_width, self.r_over_a - self.core_r_over_a)
+        return self.ligament
 
 
 # --------------------------------------------------------------------------- waveguide
@@ -312,7 +336,7 @@ class PML:
         _check("PML", "profile", self.profile, self.profile in ("polynomial",),
                "allowed profiles: 'polynomial'")
         _positive("PML", "alpha", self.alpha)
-        _whole_cells("PML", "order", self.order, minimum=1)
+        _count("PML", "order", self.order, minimum=1)
 
 
 # --------------------------------------------------------------------------- resolution
@@ -338,7 +362,7 @@ class Resolution:
     def __post_init__(self):
         _check("Resolution", "h_bulk", self.h_bulk,
                _finite(self.h_bulk) and 0 < self.h_bulk <= 1.0, "must lie in (0, 1] (units of a)")
-        _whole_cells("Resolution", "ligament_elements", self.ligament_elements, minimum=1)
+        _count("Resolution", "ligament_elements", self.ligament_elements, minimum=1)
         if self.h_cavity is not None:
             _check("Resolution", "h_cavity", self.h_cavity,
                    _finite(self.h_cavity) and 0 < self.h_cavity <= 1.0,
@@ -403,7 +427,7 @@ class Bands:
                "a k path needs at least 2 of the points G, X, M, Y")
         for name, minimum in (("n_per_segment", 1), ("n_bands", 2), ("n_interior", 0),
                               ("n_kx", 2), ("n_ky", 2), ("n_modes", 1)):
-            _whole_cells("Bands", name, getattr(self, name), minimum=minimum)
+            _count("Bands", name, getattr(self, name), minimum=minimum)
         for name in ("targets_sh", "targets_inplane"):
             _check("Bands", name, getattr(self, name),
                    all(_finite(w) and w > 0 for w in getattr(self, name)),
@@ -450,9 +474,9 @@ class Sweep:
                    "frequencies and amplitudes must lie in (0, inf)")
         _check("Sweep", "W_max", self.W_max, self.W_max > self.W_min,
                f"the range is empty: W_max must exceed W_min = {self.W_min}")
-        _whole_cells("Sweep", "n_points", self.n_points, minimum=2)
-        _whole_cells("Sweep", "max_solves", self.max_solves, minimum=self.n_points)
-        _whole_cells("Sweep", "min_fwhm_samples", self.min_fwhm_samples, minimum=1)
+        _count("Sweep", "n_points", self.n_points, minimum=2)
+        _count("Sweep", "max_solves", self.max_solves, minimum=self.n_points)
+        _count("Sweep", "min_fwhm_samples", self.min_fwhm_samples, minimum=1)
         _check("Sweep", "prominence", self.prominence,
                _finite(self.prominence) and 0 < self.prominence < 1, "must lie in (0, 1)")
         _check("Sweep", "check_W", self.check_W,
@@ -486,20 +510,123 @@ class ModeSearch:
                self.polarization in _POLARIZATIONS, f"choose from {', '.join(_POLARIZATIONS)}")
         _check("ModeSearch", "W_target", self.W_target,
                _finite(self.W_target) and self.W_target > 0, "must lie in (0, inf)")
-        _whole_cells("ModeSearch", "nev", self.nev, minimum=1)
+        _count("ModeSearch", "nev", self.nev, minimum=1)
         _check("ModeSearch", "model", self.model, self.model in ("device", "crystal"),
                "choose 'device' or 'crystal'")
         _whole_cells("ModeSearch", "n_cells", self.n_cells, minimum=1)
         _whole_cells("ModeSearch", "pml_cells", self.pml_cells, minimum=1)
 
 
-# --------------------------------------------------------------------------- device
-_DEVICES = ("drop_filter", "unit_cell", "waveguide_supercell")
+# --------------------------------------------------------------------------- device families
+@dataclass(frozen=True)
+class RaisingFilter:
+    """Two parallel W1 guides with one or two cavities between them (the paper's Fig. 16).
+
+    The guided wave enters the upper guide from the left; a cavity couples it into the
+    lower guide, whose right-hand port measures the raised power.
+
+    Args:
+        D: intact rows of holes between each cavity and its nearer guide.
+        cavities: 1 (Fig. 16a: one cavity midway) or 2 (Fig. 16b: one below the upper guide,
+            one above the lower guide).
+        spacing: with two cavities, their centre-to-centre distance in rows (the paper's W).
+        offset: with two cavities, the lower one's column offset from the upper one's.
+    """
+
+    D: int = 3
+    cavities: int = 1
+    spacing: int = 4
+    offset: int = 0
+
+    def __post_init__(self):
+        _whole_cells("RaisingFilter", "D", self.D, minimum=0)
+        _check("RaisingFilter", "cavities", self.cavities, self.cavities in (1, 2),
+               "choose 1 or 2 cavities")
+        _whole_cells("RaisingFilter", "spacing", self.spacing, minimum=1)
+        _check("RaisingFilter", "offset", self.offset, _finite(self.offset)
+               and abs(self.offset - round(self.offset)) < 1e-9,
+               "must be a whole number of lattice cells")
 
 
 @dataclass(frozen=True)
+class TSplitter:
+    """A W1 input guide that ends on a perpendicular guide: a T junction (Fig. 17).
+
+    The input arm runs along x from the left; at ``junction`` cells it meets a vertical
+    strip of the same width, which carries the power up and down to two output ports. The
+    crystal right of the junction is centred on the input axis, so the device is mirror
+    symmetric about it.
+
+    Args:
+        junction: length of the input arm in cells (the vertical strip starts there).
+        n_right: lattice columns right of the vertical strip.
+        cavity: put a pixel cavity (``[cavity]``) on the input axis right of the junction.
+        gap: intact cells between the vertical strip and the cavity.
+        port_offset: distance of the branch flux lines from the top and bottom PMLs.
+    """
+
+    junction: int = 7
+    n_right: int = 4
+    cavity: bool = False
+    gap: int = 0
+    port_offset: float = 3.0
+
+    def __post_init__(self):
+        _whole_cells("TSplitter", "junction", self.junction, minimum=1)
+        _whole_cells("TSplitter", "n_right", self.n_right, minimum=1)
+        _check("TSplitter", "cavity", self.cavity, isinstance(self.cavity, bool),
+               "must be true or false")
+        _whole_cells("TSplitter", "gap", self.gap, minimum=0)
+        _positive("TSplitter", "port_offset", self.port_offset)
+
+
+_INCIDENCE = ("left", "right")
+
+
+@dataclass(frozen=True)
+class Hetero:
+    """Two drop-filter sections in series along one guide (the paper's Fig. 15).
+
+    The left section uses ``[lattice]`` and ``[cavity]``; the right one this table's
+    ``lattice`` and ``cavity`` sub-tables (e.g. the locally resonant lattice).
+
+    Args:
+        split: columns of the left section (the hetero-interface lies there); ``None``
+            puts it in the middle.
+        lattice: the right section's lattice.
+        cavity: the right section's cavity (its ``column`` counts from the interface).
+        incidence: ``"left"`` (source near the left end) or ``"right"``.
+    """
+
+    split: int | None = None
+    lattice: Lattice = field(default_factory=Lattice)
+    cavity: Cavity = field(default_factory=Cavity)
+    incidence: str = "left"
+
+    def __post_init__(self):
+        if self.split is not None:
+            _whole_cells("Hetero", "split", self.split, minimum=1)
+        _check("Hetero", "lattice", type(self.lattice).__name__,
+               isinstance(self.lattice, Lattice), "must be a [hetero.lattice] table")
+        _check("Hetero", "cavity", type(self.cavity).__name__,
+               isinstance(self.cavity, Cavity), "must be a [hetero.cavity] table")
+        _check("Hetero", "incidence", self.incidence, self.incidence in _INCIDENCE,
+               f"choose from {', '.join(_INCIDENCE)}")
+
+
+# --------------------------------------------------------------------------- device
+@dataclass(frozen=True)
 class DeviceConfig:
-    """Everything that defines one device model (what a TOML config file holds)."""
+    """Everything that defines one device model (what a TOML config file holds).
+
+    Args:
+        device: name of a registered device family
+            (:data:`pncdolfinx.geometry.devices.FAMILIES`).
+        material, lattice, waveguide, cavity, ports, pml, resolution: the shared tables;
+            for the drop filter they are the whole device.
+        options: the family's own parameters (its TOML table), e.g. :class:`RaisingFilter`;
+            ``None`` for the drop filter and the unit cells.
+    """
 
     device: str = "drop_filter"
     material: Material = field(default_factory=Material)
@@ -509,23 +636,16 @@ class DeviceConfig:
     ports: Ports = field(default_factory=Ports)
     pml: PML = field(default_factory=PML)
     resolution: Resolution = field(default_factory=Resolution)
+    options: object = None
 
     def __post_init__(self):
-        _check("DeviceConfig", "device", self.device, self.device in _DEVICES,
-               f"allowed devices: {', '.join(_DEVICES)}")
+        _check("DeviceConfig", "device", self.device, isinstance(self.device, str),
+               "must be the name of a device family")
         for f in fields(self):
-            if f.name != "device" and not isinstance(getattr(self, f.name), f.default_factory):
+            if f.name in ("device", "options"):
+                continue
+            if not isinstance(getattr(self, f.name), f.default_factory):
                 raise ParameterError(
                     f"DeviceConfig.{f.name} must be a {f.default_factory.__name__}, "
                     f"got {type(getattr(self, f.name)).__name__}"
                 )
-
-    def layout(self):
-        """The pure-Python layout of this device (validates cross-field constraints)."""
-        from pncdolfinx.geometry import layouts
-
-        if self.device == "drop_filter":
-            return layouts.drop_filter(self)
-        if self.device == "unit_cell":
-            return layouts.unit_cell(self.lattice)
-        return layouts.waveguide_supercell(self.lattice, self.waveguide)

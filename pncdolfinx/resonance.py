@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pncdolfinx.geometry.devices import device_layout
 from pncdolfinx.params import Bands, DeviceConfig, ModeSearch, ParameterError
 
 __all__ = ["ModeResult", "check_in_gap", "find_modes", "save_field"]
@@ -90,7 +91,7 @@ def find_modes(cfg: DeviceConfig, search: ModeSearch, *, comm=None, cache=None,
         layout = point_defect(cfg.lattice, cfg.cavity, n_cells=search.n_cells,
                               pml=search.pml_cells)
     else:
-        layout = cfg.layout()
+        layout = device_layout(cfg)
     hp = harmonic_problem(cfg, layout, search.polarization, comm=comm, cache=cache)
     window = 0.02
     modes = complex_modes(hp, search.W_target, nev=search.nev, window=window)

@@ -22,18 +22,20 @@ import numpy as np
 
 from pncdolfinx.analysis.reflection import fit_bloch_waves
 from pncdolfinx.analysis.spectra import Resonance, find_resonances, refinement_points
-from pncdolfinx.geometry.layouts import drop_filter
+from pncdolfinx.geometry.devices import device_layout, family_of, normalization_layout
 from pncdolfinx.params import DeviceConfig, Sweep, omega_hat_from_W
 
 __all__ = [
     "DeviceModel",
     "PMLCheck",
+    "PowerBalance",
     "Spectrum",
     "check_pml",
     "compute_spectrum",
     "eigen_estimates",
     "harmonic_problem",
     "measure",
+    "power_balance",
     "reference_problem",
 ]
 
@@ -56,10 +58,11 @@ class DeviceModel:
 
         self.cfg, self.polarization, self.force = cfg, polarization, force
         self.comm = comm or MPI.COMM_WORLD
-        self.device = harmonic_problem(cfg, cfg.layout(), polarization, comm=self.comm,
+        self.device = harmonic_problem(cfg, device_layout(cfg), polarization, comm=self.comm,
                                        cache=cache, force=force)
         self.mesh = self.device.dm
         self.reference = None
+        self.norm_port = family_of(cfg).norm_port
         if reference:
             self.reference = reference_problem(cfg, polarization, comm=self.comm, cache=cache,
                                                force=force)
@@ -85,7 +88,7 @@ class DeviceModel:
         out.update(measure(self.device, u, om, ""))
         if self.reference is not None:
             ur = self.reference.solve(om)
-            out.update(measure(self.reference, ur, om, "_ref"))
+            out.update(measure(self.reference, ur, om, "_ref", output=self.norm_port))
             self.last_reference_field = ur
         self.last_field = u
         return out
@@ -104,28 +107,91 @@ def harmonic_problem(cfg: DeviceConfig, layout, polarization: str, *, comm, cach
 
 def reference_problem(cfg: DeviceConfig, polarization: str, *, comm, cache=None,
                       force: float = 1.0):
-    """Harmonic problem of the reference device: a normal lattice cell for the cavity."""
-    return harmonic_problem(cfg, drop_filter(cfg, with_cavity=False), polarization,
-                            comm=comm, cache=cache, force=force)
+    """Harmonic problem of the normalization model.
+
+    That is the reference device (every design cell a normal lattice cell), or the family's
+    incident-power model.
+    """
+    layout, _ = normalization_layout(cfg)
+    return harmonic_problem(cfg, layout, polarization, comm=comm, cache=cache, force=force)
 
 
-def measure(hp, u, om: float, suffix: str = "") -> dict[str, float]:
-    """Line fluxes, E, output amplitude (and cavity energy) of a solved field ``u``.
+def measure(hp, u, om: float, suffix: str = "", *, output: str | None = None
+            ) -> dict[str, float]:
+    """Port powers, E, output amplitude (and cavity energy) of a solved field ``u``.
 
-    Keys: ``phi_in``, ``phi_out``, ``E``, ``u_out_re``, ``u_out_im`` and, when the mesh has
-    a cavity group, ``cavity_energy``; each with ``suffix`` appended.
+    Keys: ``P_<port>`` (flux through each port's line along its normal), ``E_<port>``
+    (mean flux over its Sigma region), ``phi_in`` (the input port's power), ``phi_out`` and
+    ``E`` (of the output port: ``output``, else the layout's objective), ``u_out_re``,
+    ``u_out_im`` (field at the middle of the output line) and, when the mesh has cavity
+    groups, ``cavity_energy`` (int |u|^2 over all cavities); each with ``suffix`` appended.
     """
     from pncdolfinx.solvers.sampling import sample
 
-    seg = dict(hp.dm.layout.lines)["gamma_out"]
+    layout = hp.dm.layout
+    out: dict[str, float] = {}
+    for p in layout.ports:
+        out[f"P_{p.name}"] = hp.line_flux(u, om, p.line, p.normal)
+        if p.region is not None:
+            out[f"E_{p.name}"] = hp.area_flux(u, om, p.region, p.normal)
+    port = layout.port(output) if output else layout.output_port
+    inp = layout.input_port
+    seg = dict(layout.lines)[port.line]
     val = sample(u, np.array([[0.5 * (seg.x0 + seg.x1), 0.5 * (seg.y0 + seg.y1)]]))[0]
-    out = {"phi_in": hp.line_flux(u, om, "gamma_in"),
-           "phi_out": hp.line_flux(u, om, "gamma_out"),
-           "E": hp.area_flux(u, om, "sigma_out"),
-           "u_out_re": float(val[0, 0].real), "u_out_im": float(val[0, 0].imag)}
-    if "cavity" in hp.dm.cell_groups:
-        out["cavity_energy"] = hp.cell_energy(u, "cavity")
+    out.update({"phi_in": out[f"P_{inp.name}"] if inp else float("nan"),
+                "phi_out": out[f"P_{port.name}"],
+                "E": out.get(f"E_{port.name}", float("nan")),
+                "u_out_re": float(val[0, 0].real), "u_out_im": float(val[0, 0].imag)})
+    cavities = [c.name for c in layout.cavities if c.name in hp.dm.cell_groups]
+    if cavities:
+        out["cavity_energy"] = sum(hp.cell_energy(u, c) for c in cavities)
     return {k + suffix: v for k, v in out.items()}
+
+
+@dataclass
+class PowerBalance:
+    """Where the power of one solve goes (time averages, non-dimensional).
+
+    ``source`` is the power the line load injects; ``pml`` the power absorbed in the PMLs
+    (equal to ``source`` for any discrete solution of the lossless device); ``boundary``
+    the outward flux through the pieces of the physical region's boundary (guide crossings
+    ``<side>:<k>`` and the rest of each side), so ``source = sum(boundary)`` up to the
+    discretisation error of the fluxes; ``ports`` the power through each port's line along
+    its normal.
+    """
+
+    source: float
+    pml: float
+    boundary: dict[str, float]
+    ports: dict[str, float]
+
+    @property
+    def guides(self) -> float:
+        """Power leaving through the guides' ends (the boundary's guide crossings)."""
+        return sum(v for k, v in self.boundary.items() if ":" in k)
+
+    @property
+    def radiated(self) -> float:
+        """Power leaving through the crystal between the guides (leakage, tiny in a gap)."""
+        return sum(v for k, v in self.boundary.items() if ":" not in k)
+
+    @property
+    def error(self) -> float:
+        """|source - (guides + radiated)| / source: the balance's relative error."""
+        return abs(self.source - self.guides - self.radiated) / abs(self.source)
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict, with the derived totals."""
+        return {"source": self.source, "pml": self.pml, "boundary": self.boundary,
+                "ports": self.ports, "guides": self.guides, "radiated": self.radiated,
+                "error": self.error}
+
+
+def power_balance(hp, u, omega: float, force: float = 1.0) -> PowerBalance:
+    """The :class:`PowerBalance` of a solved field ``u`` of the harmonic problem ``hp``."""
+    ports = {p.name: hp.line_flux(u, omega, p.line, p.normal) for p in hp.dm.layout.ports}
+    return PowerBalance(hp.source_power(u, omega, force), hp.pml_absorption(u, omega),
+                        hp.boundary_fluxes(u, omega), ports)
 
 
 @dataclass
@@ -238,7 +304,7 @@ def eigen_estimates(model: DeviceModel, spec: Spectrum, *, nev: int = 4) -> None
 
 
 def _run_key(cfg: DeviceConfig, sweep: Sweep) -> str:
-    blob = json.dumps({"layout": cfg.layout().key(), "material": asdict(cfg.material),
+    blob = json.dumps({"layout": device_layout(cfg).key(), "material": asdict(cfg.material),
                        "pml": asdict(cfg.pml), "resolution": asdict(cfg.resolution),
                        "polarization": sweep.polarization, "force": sweep.force},
                       sort_keys=True, default=float)
@@ -363,6 +429,11 @@ def check_pml(cfg: DeviceConfig, polarization: str, W_list, *, comm=None, cache=
     from pncdolfinx.solvers.sampling import sample
 
     comm = comm or MPI.COMM_WORLD
+    if cfg.device != "drop_filter":
+        from pncdolfinx.validation import ParameterError
+
+        raise ParameterError(f"--check-pml measures the straight guide of a drop filter; "
+                             f"device = {cfg.device!r} (check its input arm as a drop_filter)")
     hp = reference_problem(cfg, polarization, comm=comm, cache=cache)
     n_cols = cfg.waveguide.n_cols
     first = int(np.ceil(cfg.ports.gamma_in_x))

@@ -5,6 +5,7 @@ import pytest
 from conftest import run_mpi
 
 from pncdolfinx.analysis.reflection import fit_bloch_waves
+from pncdolfinx.geometry.devices import device_layout
 from pncdolfinx.geometry.layouts import drop_filter, homogeneous_strip
 from pncdolfinx.meshing import create_mesh
 from pncdolfinx.params import (
@@ -109,10 +110,10 @@ def test_source_outside_the_strip_is_refused():
     cfg = DeviceConfig(waveguide=wg, ports=Ports(source_x=12.0, gamma_in_x=13.0))
     with pytest.raises(ParameterError, match=r"Ports.source_x = 12.0 puts the line outside "
                                              r"the strip of the crystal \(0 < x < 9\)"):
-        cfg.layout()
+        device_layout(cfg)
     cfg = DeviceConfig(waveguide=wg, ports=Ports(source_x=0.5, gamma_in_x=5.0, gamma_out_x=5.0))
     with pytest.raises(ParameterError, match="Gamma_in .* must lie left of Gamma_out"):
-        cfg.layout()
+        device_layout(cfg)
 
 
 def straight_guide(n_cols=14, n_rows=3):

@@ -8,6 +8,7 @@ from conftest import run_mpi
 
 from pncdolfinx.geometry import design as dz
 from pncdolfinx.geometry import layouts
+from pncdolfinx.geometry.devices import device_layout
 from pncdolfinx.meshing import MeshingError, create_mesh
 from pncdolfinx.params import PML, Cavity, DeviceConfig, Lattice, Ports, Resolution, Waveguide
 
@@ -84,7 +85,7 @@ def test_pixel_designs_mesh(kind, mesh_cache):
         d = np.ones((N, N))
         d[0, :] = d[-1, :] = d[:, 0] = d[:, -1] = 0
         d[0, 3:5] = d[-1, 3:5] = d[3:5, 0] = d[3:5, -1] = 1
-    dm = create_mesh(small_config(d, N=N).layout(), Resolution(h_bulk=0.2), cache=mesh_cache)
+    dm = create_mesh(device_layout(small_config(d, N=N)), Resolution(h_bulk=0.2), cache=mesh_cache)
     check_areas(dm)
     assert dm.areas()["cavity"] == pytest.approx(np.sum(d) / N**2, rel=1e-12)
     n_pixel_facets = dm.mesh.comm.allreduce(len(dm.facets("pixels")))
@@ -102,7 +103,7 @@ def test_pixel_boundary_length(mesh_cache):
     N = 6
     d = np.ones((N, N))
     d[2:4, 2:4] = 0
-    dm = create_mesh(small_config(d, N=N).layout(), Resolution(h_bulk=0.2), cache=mesh_cache)
+    dm = create_mesh(device_layout(small_config(d, N=N)), Resolution(h_bulk=0.2), cache=mesh_cache)
     assert dm.lengths()["pixels"] == pytest.approx(4 * 2 / N, rel=1e-12)
     assert dm.lengths()["cavity_boundary"] == pytest.approx(4.0, rel=1e-12)
 
@@ -111,7 +112,7 @@ def test_disconnected_design_is_refused_or_repaired(mesh_cache):
     d = np.zeros((6, 6))
     d[2:4, 2:4] = 1
     with pytest.raises(dz.DesignError, match="not connected to the surrounding lattice"):
-        small_config(d).layout()
+        device_layout(small_config(d))
     lay = layouts.drop_filter(small_config(d), repair=True)
     assert lay.cavities[0].design.sum() == 0
 
@@ -143,7 +144,7 @@ def test_supercell_areas(mesh_cache):
 
 
 def test_cache_is_used(mesh_cache):
-    lay = small_config().layout()
+    lay = device_layout(small_config())
     a = create_mesh(lay, Resolution(h_bulk=0.25), cache=mesh_cache)
     b = create_mesh(lay, Resolution(h_bulk=0.25), cache=mesh_cache)
     assert b.info["cached"] and a.path == b.path
@@ -172,7 +173,7 @@ def test_gmsh_failure_is_a_clear_error(mesh_cache, monkeypatch):
     monkeypatch.setattr(meshing, "build_model", broken)
     with pytest.raises(MeshingError, match="drop_filter: gmsh failed to mesh the layout: "
                                            "OpenCASCADE exploded"):
-        create_mesh(small_config().layout(), Resolution(h_bulk=0.33), cache=mesh_cache)
+        create_mesh(device_layout(small_config()), Resolution(h_bulk=0.33), cache=mesh_cache)
 
 
 MPI_SCRIPT = """
@@ -182,10 +183,11 @@ sys.path.insert(0, "tests")
 from test_meshing import small_config
 import numpy as np
 from pncdolfinx.geometry import design as dz
+from pncdolfinx.geometry.devices import device_layout
 from pncdolfinx.meshing import create_mesh
 from pncdolfinx.params import Resolution
 d = dz.decode(np.random.default_rng(3).integers(0, 2, dz.gene_count(8)), 8)
-dm = create_mesh(small_config(dz.check_connected(d, repair=True), N=8).layout(),
+dm = create_mesh(device_layout(small_config(dz.check_connected(d, repair=True), N=8)),
                  Resolution(h_bulk=0.2), cache=sys.argv[1])
 out = {"areas": dm.areas(), "lengths": dm.lengths(),
        "cells": dm.mesh.topology.index_map(2).size_global, "size": MPI.COMM_WORLD.size,

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from pncdolfinx.config import ConfigError, load_config, parse_design
+from pncdolfinx.geometry.devices import device_layout
 from pncdolfinx.geometry.layouts import GeometryError
 from pncdolfinx.params import (
     PML,
@@ -62,7 +63,7 @@ def test_negative_strip():
 def test_H_too_large_for_rows():
     cfg = DeviceConfig(waveguide=Waveguide(n_rows=3), cavity=Cavity(H=3))
     with pytest.raises(GeometryError, match=r"Cavity.H = 3 rows is too large .*n_rows = 3"):
-        cfg.layout()
+        device_layout(cfg)
 
 
 def test_pml_must_be_whole_cells():
@@ -75,7 +76,7 @@ def test_ports_order():
         Ports(source_x=3.0, gamma_in_x=2.0)
     cfg = DeviceConfig(waveguide=Waveguide(n_cols=5), ports=Ports(gamma_in_x=3, gamma_out_x=3))
     with pytest.raises(GeometryError, match="Gamma_in .* left of Gamma_out"):
-        cfg.layout()
+        device_layout(cfg)
 
 
 def test_design_shape_checked():
@@ -160,4 +161,4 @@ def test_examples_load():
 
     for p in sorted((Path(__file__).parents[1] / "examples").glob("*.toml")):
         cfg = load_config(p)
-        cfg.layout()
+        device_layout(cfg)

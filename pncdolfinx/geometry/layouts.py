@@ -31,17 +31,21 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from pncdolfinx.geometry.design import check_connected
-from pncdolfinx.params import Cavity, DeviceConfig, Lattice, ParameterError, Ports, Waveguide
+from pncdolfinx.geometry.inclusions import CircularHole, Inclusion, inclusion_from_key, inclusion_of
+from pncdolfinx.params import Cavity, DeviceConfig, Lattice, Ports, Waveguide
+from pncdolfinx.validation import ParameterError
 
 __all__ = [
     "Block",
     "CavityCell",
     "GeometryError",
     "Layout",
+    "Port",
     "Rect",
     "Segment",
     "cavity_cell_alone",
     "drop_filter",
+    "guide_ports",
     "homogeneous_strip",
     "layout_from_key",
     "point_defect",
@@ -120,18 +124,28 @@ class Segment:
 
 @dataclass(frozen=True)
 class Block:
-    """A rectangle filled with a square lattice of holes of radius ``radius``.
+    """A rectangle filled with a square lattice of inclusions (circular holes by default).
 
-    Cell (i, j) spans [x0 + i, x0 + i + 1] x [y0 + j, y0 + j + 1] and holds a hole at its
-    centre unless (i, j) is in ``removed``.
+    Cell (i, j) spans [x0 + i, x0 + i + 1] x [y0 + j, y0 + j + 1] and holds an inclusion at
+    its centre unless (i, j) is in ``removed``. ``inclusion`` may be given as a radius
+    (a :class:`~pncdolfinx.geometry.inclusions.CircularHole`).
     """
 
     x0: float
     y0: float
     nx: int
     ny: int
-    radius: float
+    inclusion: Inclusion | float
     removed: frozenset[tuple[int, int]] = frozenset()
+
+    def __post_init__(self):
+        if not isinstance(self.inclusion, Inclusion):
+            object.__setattr__(self, "inclusion", CircularHole(float(self.inclusion)))
+
+    @property
+    def radius(self) -> float:
+        """Radius of the disc that holds each inclusion's vacuum."""
+        return self.inclusion.outer_radius
 
     @property
     def rect(self) -> Rect:
@@ -145,7 +159,7 @@ class Block:
         return Rect(self.x0 + i, self.y0 + j, self.x0 + i + 1, self.y0 + j + 1)
 
     def hole_centres(self) -> np.ndarray:
-        """(n, 2) array of the hole centres."""
+        """(n, 2) array of the inclusion centres."""
         i, j = np.meshgrid(np.arange(self.nx), np.arange(self.ny), indexing="ij")
         keep = np.ones(i.shape, dtype=bool)
         for ii, jj in self.removed:
@@ -153,9 +167,50 @@ class Block:
         return np.column_stack([self.x0 + i[keep] + 0.5, self.y0 + j[keep] + 0.5])
 
     def without(self, i: int, j: int) -> Block:
-        """The same block with the hole of cell (i, j) removed."""
+        """The same block with the inclusion of cell (i, j) removed."""
         self.cell(i, j)
         return replace(self, removed=self.removed | {(i, j)})
+
+    def cell_of(self, rect: Rect) -> tuple[int, int] | None:
+        """(i, j) of the cell that ``rect`` is exactly, or ``None``."""
+        i, j = rect.x0 - self.x0, rect.y0 - self.y0
+        if (abs(i - round(i)) < _TOL and abs(j - round(j)) < _TOL
+                and abs(rect.x1 - rect.x0 - 1) < _TOL and abs(rect.y1 - rect.y0 - 1) < _TOL
+                and 0 <= round(i) < self.nx and 0 <= round(j) < self.ny):
+            return round(i), round(j)
+        return None
+
+
+@dataclass(frozen=True)
+class Port:
+    """A measurement port: a flux line, its positive direction and an optional Sigma region.
+
+    Args:
+        name: the port's name (``in``, ``out``, ``drop``, ``up``, ...).
+        line: facet group of its flux line (a segment across a guide).
+        normal: unit vector along which flux is counted positive: downstream, so an input
+            port counts the power entering the device and an output port the power leaving.
+        region: cell group averaged with the same normal (the paper's Sigma_out), if any.
+        kind: ``"input"`` or ``"output"``.
+    """
+
+    name: str
+    line: str
+    normal: tuple[float, float]
+    region: str | None = None
+    kind: str = "output"
+
+    def __post_init__(self):
+        n = tuple(float(c) for c in self.normal)
+        if len(n) != 2 or abs(math.hypot(*n) - 1.0) > 1e-9:
+            raise GeometryError(f"port {self.name}: normal {self.normal} must be a unit vector")
+        object.__setattr__(self, "normal", n)
+        if self.kind not in ("input", "output"):
+            raise GeometryError(f"port {self.name}: kind {self.kind!r} must be input or output")
+
+    def key(self) -> list:
+        """JSON-ready description."""
+        return [self.name, self.line, list(self.normal), self.region, self.kind]
 
 
 @dataclass(frozen=True)
@@ -223,9 +278,51 @@ class Layout:
     lines: tuple[tuple[str, Segment], ...] = ()
     periodic: tuple[str, ...] = ()
     boundary_segments: int = 0
+    ports: tuple[Port, ...] = ()
+    objective: str = ""
 
     def __post_init__(self):
         self.validate()
+
+    # ------------------------------------------------------------------ ports
+    def port(self, name: str) -> Port:
+        """The port called ``name``."""
+        for p in self.ports:
+            if p.name == name:
+                return p
+        raise GeometryError(f"{self.name} has no port {name!r}; ports: "
+                            f"{', '.join(p.name for p in self.ports) or 'none'}")
+
+    @property
+    def input_port(self) -> Port | None:
+        """The first input port (where the guided wave enters), if any."""
+        return next((p for p in self.ports if p.kind == "input"), None)
+
+    @property
+    def output_port(self) -> Port | None:
+        """The objective's output port (``objective``, else the first output)."""
+        if self.objective:
+            return self.port(self.objective)
+        return next((p for p in self.ports if p.kind == "output"), None)
+
+    def reference(self, name: str | None = None) -> Layout:
+        """The same device with every design cell restored to a normal lattice cell."""
+        blocks = list(self.blocks)
+        for c in self.cavities:
+            for k, b in enumerate(blocks):
+                ij = b.cell_of(c.rect)
+                if ij is not None and ij in b.removed:
+                    blocks[k] = replace(b, removed=b.removed - {ij})
+                    break
+            else:
+                raise GeometryError(f"{self.name}: {c.name} replaces no cell of a lattice block")
+        return replace(self, name=name or f"{self.name}_reference", blocks=tuple(blocks),
+                       cavities=(), boundary_segments=0)
+
+    def inclusions(self) -> list[tuple[float, float, Inclusion]]:
+        """(x, y, inclusion) of every inclusion over all blocks."""
+        return [(float(x), float(y), b.inclusion) for b in self.blocks
+                for x, y in b.hole_centres()]
 
     # ------------------------------------------------------------------ holes
     def holes(self) -> tuple[np.ndarray, np.ndarray]:
@@ -299,9 +396,17 @@ class Layout:
             claimed.append(rect)
         for c in self.cavities:
             areas[c.name] -= c.vacuum_area
-        centres, radii = self.holes()
-        for (x, y), r in zip(centres, radii, strict=True):
-            areas[self.region_of(x, y)] -= math.pi * r * r
+        tiles = [*self.pml_rects(), ("solid", self.interior)]
+        for x, y, inc in self.inclusions():
+            r = inc.outer_radius
+            disc = Rect(x - r, y - r, x + r, y + r)
+            name, home = next((n, rc) for n, rc in regions if rc.contains(x, y))
+            if home.contains_rect(disc) or name not in dict(tiles):
+                areas[name] -= inc.vacuum_area()
+                continue
+            for tname, rect in tiles:  # a hole across the PML interface: split exactly
+                if rect.overlaps(disc):
+                    areas[tname] -= _disc_in_rect(x, y, r, rect)
         return areas
 
     def line_lengths(self) -> dict[str, float]:
@@ -324,12 +429,16 @@ class Layout:
         centres, radii = self.holes()
         if len(radii) and radii.max() >= 0.5:
             raise GeometryError(f"{self.name}: hole radius {radii.max()} >= a/2: holes overlap")
+        tiles = {rect.as_tuple() for _, rect in self.pml_rects()} | {self.interior.as_tuple()}
         boxes = [rect for _, rect in self.regions()] + list(self.strips)
-        for (x, y), r in zip(centres, radii, strict=True):
+        for x, y, inc in self.inclusions():
+            r = inc.outer_radius
             disc = Rect(x - r, y - r, x + r, y + r)
             if not self.box.contains_rect(disc):
                 raise GeometryError(f"{self.name}: hole at ({x:g}, {y:g}) leaves the model box")
             for rect in boxes:
+                if rect.as_tuple() in tiles and isinstance(inc, CircularHole):
+                    continue  # a circular hole may straddle the PML interface (areas split)
                 # a disc must lie inside or outside each region, never across its boundary
                 if rect.overlaps(disc) and not rect.contains_rect(disc):
                     raise GeometryError(
@@ -355,6 +464,13 @@ class Layout:
         for axis in self.periodic:
             if axis not in ("x", "y"):
                 raise GeometryError(f"{self.name}: periodic axis {axis!r} must be 'x' or 'y'")
+        names = dict(self.lines)
+        regions = {n for n, _ in self.monitors}
+        for p in self.ports:
+            if p.line not in names:
+                raise GeometryError(f"{self.name}: port {p.name} names no line {p.line!r}")
+            if p.region is not None and p.region not in regions:
+                raise GeometryError(f"{self.name}: port {p.name} names no monitor {p.region!r}")
 
     def key(self) -> dict:
         """Canonical, JSON-serialisable description (for content hashes)."""
@@ -362,14 +478,24 @@ class Layout:
             "name": self.name,
             "box": self.box.as_tuple(),
             "interior": self.interior.as_tuple(),
-            "blocks": [(b.x0, b.y0, b.nx, b.ny, b.radius, sorted(b.removed)) for b in self.blocks],
+            "blocks": [(b.x0, b.y0, b.nx, b.ny, b.inclusion.key(), sorted(b.removed))
+                       for b in self.blocks],
             "strips": [s.as_tuple() for s in self.strips],
             "cavities": [c.key() for c in self.cavities],
             "monitors": [(n, r.as_tuple()) for n, r in self.monitors],
             "lines": [(n, s.as_tuple()) for n, s in self.lines],
             "periodic": list(self.periodic),
             "boundary_segments": self.boundary_segments,
+            **({"ports": [p.key() for p in self.ports], "objective": self.objective}
+               if self.ports else {}),
         }
+
+    def geometry_key(self) -> dict:
+        """:meth:`key` without what does not change the mesh (ports, objective)."""
+        key = self.key()
+        key.pop("ports", None)
+        key.pop("objective", None)
+        return key
 
 
 def layout_from_key(key: dict) -> Layout:
@@ -380,7 +506,7 @@ def layout_from_key(key: dict) -> Layout:
 
     return Layout(
         key["name"], Rect(*key["box"]), Rect(*key["interior"]),
-        tuple(Block(x0, y0, nx, ny, r, frozenset(tuple(ij) for ij in rem))
+        tuple(Block(x0, y0, nx, ny, inclusion_from_key(r), frozenset(tuple(ij) for ij in rem))
               for x0, y0, nx, ny, r, rem in key["blocks"]),
         tuple(Rect(*s) for s in key["strips"]),
         tuple(CavityCell(c["name"], c["x0"], c["y0"], design(c), c["size"])
@@ -389,7 +515,27 @@ def layout_from_key(key: dict) -> Layout:
         tuple((n, Segment(*g)) for n, g in key["lines"]),
         tuple(key["periodic"]),
         int(key.get("boundary_segments", 0)),
+        tuple(Port(n, ln, tuple(nv), reg, kind) for n, ln, nv, reg, kind in key.get("ports", [])),
+        key.get("objective", ""),
     )
+
+
+def _disc_in_rect(x: float, y: float, r: float, rect: Rect) -> float:
+    """Area of the disc of radius r at (x, y) inside ``rect`` (exact to quadrature)."""
+    from scipy.integrate import quad
+
+    def chord(t):
+        s = math.sqrt(max(r * r - (t - x) ** 2, 0.0))
+        return max(0.0, min(rect.y1, y + s) - max(rect.y0, y - s))
+
+    a, b = max(rect.x0, x - r), min(rect.x1, x + r)
+    if b <= a:
+        return 0.0
+    pts = [p for p in (x, rect.x0, rect.x1, x - math.sqrt(max(r * r - (rect.y0 - y) ** 2, 0)),
+                       x + math.sqrt(max(r * r - (rect.y0 - y) ** 2, 0)),
+                       x - math.sqrt(max(r * r - (rect.y1 - y) ** 2, 0)),
+                       x + math.sqrt(max(r * r - (rect.y1 - y) ** 2, 0))) if a < p < b]
+    return quad(chord, a, b, points=pts or None, epsabs=1e-14, epsrel=1e-13, limit=200)[0]
 
 
 # ====================================================================== building blocks
@@ -404,7 +550,7 @@ def _w1_section(x0: float, nx: int, w: float, n_below: int, n_above: int, radius
 def unit_cell(lattice: Lattice) -> Layout:
     """The square unit cell [-1/2, 1/2]^2 with one centred hole, periodic in x and y."""
     box = Rect(-0.5, -0.5, 0.5, 0.5)
-    block = Block(-0.5, -0.5, 1, 1, lattice.r_over_a)
+    block = Block(-0.5, -0.5, 1, 1, inclusion_of(lattice))
     return Layout("unit_cell", box, box, (block,), periodic=("x", "y"))
 
 
@@ -418,7 +564,7 @@ def waveguide_supercell(lattice: Lattice, waveguide: Waveguide, *,
     guides do not couple. Without it, top and bottom are traction-free.
     """
     n = int(waveguide.n_rows)
-    below, above, strips = _w1_section(-0.5, 1, waveguide.w, n, n, lattice.r_over_a)
+    below, above, strips = _w1_section(-0.5, 1, waveguide.w, n, n, inclusion_of(lattice))
     box = Rect(-0.5, below.y0, 0.5, above.y0 + n)
     return Layout("waveguide_supercell", box, box, (below, above), strips,
                   periodic=("x", "y") if periodic_y else ("x",))
@@ -486,25 +632,30 @@ def drop_filter(
                             f"fit right of Gamma_in in {n_cols} columns")
     left, right, bottom, top = (int(pml.left), int(pml.right), int(pml.bottom), int(pml.top))
     below, above, strips = _w1_section(-left, left + n_cols + right, w,
-                                       n_rows + bottom, n_rows + top, lattice.r_over_a)
+                                       n_rows + bottom, n_rows + top, inclusion_of(lattice))
     # The cavity replaces cell (column, H) of the upper half-crystal (row 0 touches the strip).
-    cavities = ()
-    if with_cavity:
-        design = check_connected(cav.pixels, repair=repair)
-        i, j = column + left, int(cav.H)
-        cell = above.cell(i, j)
-        above = above.without(i, j)
-        cavities = (CavityCell("cavity", cell.x0, cell.y0, design),)
+    design = check_connected(cav.pixels, repair=repair)
+    i, j = column + left, int(cav.H)
+    cell = above.cell(i, j)
+    above = above.without(i, j)
+    cavities = (CavityCell("cavity", cell.x0, cell.y0, design),)
     interior = Rect(0.0, -0.5 * w - n_rows, float(n_cols), 0.5 * w + n_rows)
     box = Rect(-left, below.y0, n_cols + right, above.y0 + above.ny)
     sigma = Rect(n_cols - ports.sigma_length, -0.5 * w, float(n_cols), 0.5 * w)
     lines = tuple((name, Segment(x, -0.5 * w, x, 0.5 * w)) for name, x in
                   (("source", ports.source_x), ("gamma_in", ports.gamma_in_x),
                    ("gamma_out", x_out)))
-    return Layout(
-        "drop_filter" if with_cavity else "straight_waveguide", box, interior, (below, above),
-        strips, cavities=cavities, monitors=(("sigma_out", sigma),), lines=lines,
+    layout = Layout(
+        "drop_filter", box, interior, (below, above), strips, cavities=cavities,
+        monitors=(("sigma_out", sigma),), lines=lines, ports=guide_ports(),
     )
+    return layout if with_cavity else layout.reference("straight_waveguide")
+
+
+def guide_ports(suffix: str = "", normal: tuple[float, float] = (1.0, 0.0)) -> tuple[Port, ...]:
+    """The input port on ``gamma_in`` and the output port on ``gamma_out`` + ``sigma_out``."""
+    return (Port("in" + suffix, "gamma_in" + suffix, normal, kind="input"),
+            Port("out" + suffix, "gamma_out" + suffix, normal, region="sigma_out" + suffix))
 
 
 def cavity_cell_alone(cell: CavityCell, segments: int) -> Layout:
@@ -522,7 +673,7 @@ def point_defect(lattice: Lattice, cavity: Cavity, *, n_cells: int = 3, pml: int
     """
     n = 2 * n_cells + 1 + 2 * pml
     x0 = -0.5 * n
-    block = Block(x0, x0, n, n, lattice.r_over_a)
+    block = Block(x0, x0, n, n, inclusion_of(lattice))
     i = n // 2
     design = check_connected(cavity.pixels, repair=repair)
     cell = block.cell(i, i)
@@ -551,4 +702,4 @@ def homogeneous_strip(length: float = 8.0, height: float = 1.0, *, pml: int = 4,
                    ("gamma_back", gamma_back_x)))
     sigma = Rect(length - sigma_length, -h, length, h)
     return Layout("strip", box, interior, (), (interior,), monitors=(("sigma_out", sigma),),
-                  lines=lines)
+                  lines=lines, ports=guide_ports())

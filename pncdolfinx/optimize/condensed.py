@@ -36,10 +36,28 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
+from pncdolfinx.geometry.devices import device_layout
 from pncdolfinx.optimize.evaluate import Evaluation, Evaluator, reference_energy
 from pncdolfinx.params import DeviceConfig, ParameterError, omega_hat_from_W
+from pncdolfinx.solvers.lu import mumps_lu as _mumps_lu
+from pncdolfinx.solvers.lu import mumps_solve as _mumps_solve
 
-__all__ = ["CondensedEvaluator", "GluedDevice"]
+__all__ = ["CondensedEvaluator", "GluedDevice", "design_cell"]
+
+
+def design_cell(layout):
+    """The optimizable design cell of a layout: the cavity named ``cavity``.
+
+    Raises when the layout has none, or when another cavity shares its design (both would
+    change with every candidate: the raising filter with two cavities).
+    """
+    cells = [c for c in layout.cavities if c.name == "cavity"]
+    if not cells:
+        raise ParameterError(f"{layout.name} has no design cell to optimize (no cavity)")
+    if layout.name == "raising_filter" and len(layout.cavities) > 1:
+        raise ParameterError("the raising filter with two cavities has two cells of one design:"
+                             " optimize the one-cavity device (RaisingFilter.cavities = 1)")
+    return cells[0]
 
 _PRECOMPUTE_FORMAT = 1
 
@@ -79,8 +97,9 @@ class CondensedEvaluator(Evaluator):
     """
 
     def __init__(self, cfg: DeviceConfig, polarization: str, W: float, *, comm=None,
-                 cache=None, e_star: float = 1 / 30, segments_per_pixel: int = 1):
-        super().__init__(cfg, polarization, W, e_star=e_star)
+                 cache=None, e_star: float = 1 / 30, segments_per_pixel: int = 1,
+                 port: str = "", goal: str = "drop"):
+        super().__init__(cfg, polarization, W, e_star=e_star, port=port, goal=goal)
         from mpi4py import MPI
 
         from pncdolfinx.meshing import cache_dir
@@ -117,8 +136,8 @@ class CondensedEvaluator(Evaluator):
 
         empty = replace(self.cfg, cavity=replace(self.cfg.cavity,
                                                  design=np.zeros((self.N, self.N))))
-        self.ext_layout = replace(empty.layout(), boundary_segments=self.n_seg)
-        self.cell = self.ext_layout.cavities[0]
+        self.ext_layout = replace(device_layout(empty), boundary_segments=self.n_seg)
+        self.cell = design_cell(self.ext_layout)
         self.ext = harmonic_problem(self.cfg, self.ext_layout, self.polarization,
                                     comm=self.comm, cache=self.mesh_cache)
         coords, self.bs = _scalar_dofs(self.ext.V)
@@ -135,18 +154,14 @@ class CondensedEvaluator(Evaluator):
         import dolfinx.fem.petsc
         import ufl
 
-        from pncdolfinx.physics.elastic import inplane_stress, sh_stress
+        from pncdolfinx.physics.elastic import traction
 
         hp, dm = self.ext, self.ext.dm
         u, v = ufl.TrialFunction(hp.V), ufl.TestFunction(hp.V)
-        if self.polarization == "sh":
-            sx = sh_stress(u)[0]  # sigma_xz
-        else:
-            s = inplane_stress(u, hp.lam)
-            sx = ufl.as_vector([s[0, 0], s[1, 0]])  # sigma_ix
-        bf = ufl.inner(sx, v)  # b(u, v) = sigma_x(u) . conj(v): <P_x> = -(w/2) Im b(u, u)
-        dx = dm.measure("dx")(dm.cell_groups["sigma_out"])
-        dS = dm.measure("dS")(dm.facet_groups["gamma_out"])
+        t = traction(u, self.polarization, hp.lam, self.port.normal)
+        bf = ufl.inner(t, v)  # b(u, v) = (sigma n)(u) . conj(v): <P>.n = -(w/2) Im b(u, u)
+        dx = dm.measure("dx")(dm.cell_groups[self.port.region])
+        dS = dm.measure("dS")(dm.facet_groups[self.port.line])
         B_E = _to_scipy(_assembled(bf * dx))
         B_out = _to_scipy(_assembled(ufl.avg(bf) * dS))
         one = dolfinx.fem.Constant(dm.mesh, dolfinx.default_scalar_type(1.0))
@@ -154,14 +169,16 @@ class CondensedEvaluator(Evaluator):
         rows = np.unique(np.concatenate([sp.find(B_E)[0], sp.find(B_E)[1],
                                          sp.find(B_out)[0], sp.find(B_out)[1]]))
         if np.intersect1d(rows, self.gamma).size:
-            raise ParameterError("Sigma_out or Gamma_out touches the cavity cell: the "
-                                 "condensed evaluator needs them apart")
+            raise ParameterError(f"the objective's Sigma region or flux line ({self.port.region}"
+                                 f", {self.port.line}) touches the cavity cell: the condensed "
+                                 "evaluator needs them apart")
         return rows, B_E[rows][:, rows], B_out[rows][:, rows], area
 
     def _key(self) -> str:
         blob = json.dumps({"layout": self.ext_layout.key(), "res": asdict(self.cfg.resolution),
                            "mat": asdict(self.cfg.material), "pml": asdict(self.cfg.pml),
-                           "pol": self.polarization, "W": self.W, "format": _PRECOMPUTE_FORMAT},
+                           "pol": self.polarization, "W": self.W, "format": _PRECOMPUTE_FORMAT,
+                           **({"port": self.port.key()} if self.port.name != "out" else {})},
                           sort_keys=True, default=float)
         return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
@@ -280,7 +297,7 @@ class CondensedEvaluator(Evaluator):
         u_G = _mumps_solve(system, rhs)[len(inner):]  # the dense S block is MUMPS's root front
         t2 = time.perf_counter()
         E, phi_out = self._outputs(self.u0_mon - self.X_mon @ u_G)
-        return Evaluation(E / self.E_ref, True, E=E, key=key,
+        return Evaluation(self.fitness(E), True, E=E, key=key,
                           seconds={"mesh_assemble": t1 - t0, "solve": t2 - t1,
                                    "phi_out": phi_out})
 
@@ -385,6 +402,7 @@ class GluedDevice:
         """The same quantities as :meth:`pncdolfinx.spectrum.DeviceModel.evaluate`."""
         import dolfinx.fem
 
+        from pncdolfinx.geometry.devices import family_of
         from pncdolfinx.spectrum import measure
 
         om = float(omega_hat_from_W(W))
@@ -396,39 +414,12 @@ class GluedDevice:
         u_c = self.glue.cavity_values(u)
         out["cavity_energy"] = float(np.real(np.conj(u_c) @ (self.M_c @ u_c)))
         if self.reference is not None:
-            out.update(measure(self.reference, self.reference.solve(om), om, "_ref"))
+            out.update(measure(self.reference, self.reference.solve(om), om, "_ref",
+                               output=family_of(self.ev.cfg).norm_port))
         fc = dolfinx.fem.Function(self.V_c, name="u")
         fc.x.array[:] = u_c
         self.last_field = (f, fc)  # exterior and cavity pieces of the glued field
         return out
-
-
-def _mumps_lu(A: sp.csr_matrix):
-    """A serial PETSc matrix of a scipy CSR matrix and its MUMPS LU (factored)."""
-    from petsc4py import PETSc
-
-    M = PETSc.Mat().createAIJ(size=A.shape, csr=(A.indptr, A.indices, A.data),
-                              comm=PETSc.COMM_SELF)
-    M.assemble()
-    ksp = PETSc.KSP().create(PETSc.COMM_SELF)
-    ksp.setOperators(M)
-    ksp.setType("preonly")
-    ksp.getPC().setType("lu")
-    ksp.getPC().setFactorSolverType("mumps")
-    ksp.setUp()
-    return M, ksp
-
-
-def _mumps_solve(A: sp.csr_matrix, b: np.ndarray) -> np.ndarray:
-    """Direct sparse solve with MUMPS (serial)."""
-    M, ksp = _mumps_lu(A)
-    x, r = M.createVecRight(), M.createVecLeft()
-    r.array[:] = b
-    ksp.solve(r, x)
-    out = x.array.copy()
-    ksp.destroy()
-    M.destroy()
-    return out
 
 
 def _assembled(form):

@@ -18,11 +18,22 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from pncdolfinx.geometry.devices import device_layout
 from pncdolfinx.optimize.checkpoint import design_key
 from pncdolfinx.optimize.filters import abuttal_filter, min_width_pixels, min_width_violation
 from pncdolfinx.params import Cavity, DeviceConfig, ParameterError, omega_hat_from_W
 
-__all__ = ["INFEASIBLE_BASE", "Evaluation", "Evaluator", "FullEvaluator"]
+__all__ = ["INFEASIBLE_BASE", "Evaluation", "Evaluator", "FullEvaluator", "objective_port",
+           "with_design"]
+
+
+def with_design(cfg: DeviceConfig, design) -> DeviceConfig:
+    """``cfg`` with the design cell's pixels replaced (N from the design)."""
+    from dataclasses import replace
+
+    design = np.asarray(design)
+    return replace(cfg, cavity=Cavity(N=design.shape[0], H=cfg.cavity.H,
+                                      column=cfg.cavity.column, design=design))
 
 INFEASIBLE_BASE = 2.0
 FAILED_FITNESS = 3.0
@@ -45,13 +56,29 @@ class Evaluation:
         return asdict(self)
 
 
+def objective_port(layout, port: str = ""):
+    """The port whose Sigma region the objective averages (``port``, else the objective's)."""
+    p = layout.port(port) if port else layout.output_port
+    if p is None or p.region is None:
+        raise ParameterError(f"{layout.name}: port {port or '(objective)'!r} has no Sigma "
+                             "region to measure; ports with one: "
+                             + ", ".join(q.name for q in layout.ports if q.region))
+    return p
+
+
 def reference_energy(cfg: DeviceConfig, polarization: str, W: float, *, comm, cache=None):
-    """E(W) of the reference device (a normal lattice cell in place of the cavity)."""
+    """E(W) of the normalization model: the incident power's mean flux over its Sigma.
+
+    For the drop filter the reference device (a normal lattice cell in place of the
+    cavity) at ``sigma_out``; for any family, the Sigma region of its normalization port.
+    """
+    from pncdolfinx.geometry.devices import family_of
     from pncdolfinx.spectrum import reference_problem
 
     omega = float(omega_hat_from_W(W))
     hp = reference_problem(cfg, polarization, comm=comm, cache=cache)
-    E = hp.area_flux(hp.solve(omega), omega, "sigma_out")
+    port = objective_port(hp.dm.layout, family_of(cfg).norm_port)
+    E = hp.area_flux(hp.solve(omega), omega, port.region, port.normal)
     if not E > 0:
         raise ParameterError(f"the reference guide carries no power at W = {W} "
                              f"(E = {E:.3g}): is W on a guided branch?")
@@ -61,10 +88,19 @@ def reference_energy(cfg: DeviceConfig, polarization: str, W: float, *, comm, ca
 class Evaluator:
     """Interface: ``evaluate(design) -> Evaluation``; subclasses implement ``_solve``."""
 
-    def __init__(self, cfg: DeviceConfig, polarization: str, W: float, *, e_star: float = 1 / 30):
+    def __init__(self, cfg: DeviceConfig, polarization: str, W: float, *, e_star: float = 1 / 30,
+                 port: str = "", goal: str = "drop"):
         self.cfg, self.polarization, self.W = cfg, polarization, float(W)
         self.e_star = e_star
+        self.port = objective_port(device_layout(cfg), port)
+        if goal not in ("drop", "raise"):
+            raise ParameterError(f"goal = {goal!r} must be 'drop' or 'raise'")
+        self.goal = goal
         self.cache: dict[str, Evaluation] = {}
+
+    def fitness(self, E: float) -> float:
+        """Fitness of a feasible design from its E: E/E_ref (drop) or 1 - E/E_ref (raise)."""
+        return E / self.E_ref if self.goal == "drop" else 1.0 - E / self.E_ref
 
     def prepare(self, design) -> tuple[np.ndarray, str, int]:
         """Filtered design, its cache key and its minimum-width violation."""
@@ -112,8 +148,8 @@ class FullEvaluator(Evaluator):
     """
 
     def __init__(self, cfg: DeviceConfig, polarization: str, W: float, *, comm=None,
-                 cache=None, e_star: float = 1 / 30):
-        super().__init__(cfg, polarization, W, e_star=e_star)
+                 cache=None, e_star: float = 1 / 30, port: str = "", goal: str = "drop"):
+        super().__init__(cfg, polarization, W, e_star=e_star, port=port, goal=goal)
         from mpi4py import MPI
 
         self.comm = comm or MPI.COMM_SELF
@@ -127,15 +163,13 @@ class FullEvaluator(Evaluator):
         self.E_ref = reference_energy(cfg, polarization, W, comm=self.comm, cache=cache)
 
     def _solve(self, design: np.ndarray, key: str) -> Evaluation:
-        from dataclasses import replace
 
         from pncdolfinx.meshing import create_mesh
         from pncdolfinx.solvers.harmonic import HarmonicProblem
 
-        cfg = replace(self.cfg, cavity=Cavity(N=design.shape[0], H=self.cfg.cavity.H,
-                                              column=self.cfg.cavity.column, design=design))
+        cfg = with_design(self.cfg, design)
         t0 = time.perf_counter()
-        dm = create_mesh(cfg.layout(), cfg.resolution, self.comm, cache=self.scratch)
+        dm = create_mesh(device_layout(cfg), cfg.resolution, self.comm, cache=self.scratch)
         self.comm.barrier()
         if self.comm.rank == 0:  # read by every rank already: drop the file
             dm.path.unlink(missing_ok=True)
@@ -145,7 +179,7 @@ class FullEvaluator(Evaluator):
                              pml=cfg.pml, degree=cfg.resolution.degree)
         t2 = time.perf_counter()
         u = hp.solve(self.omega)
-        E = hp.area_flux(u, self.omega, "sigma_out")
+        E = hp.area_flux(u, self.omega, self.port.region, self.port.normal)
         t3 = time.perf_counter()
-        return Evaluation(E / self.E_ref, True, E=E, key=key,
+        return Evaluation(self.fitness(E), True, E=E, key=key,
                           seconds={"mesh": t1 - t0, "assemble": t2 - t1, "solve": t3 - t2})

@@ -31,7 +31,10 @@ from pncdolfinx.optimize.checkpoint import (
     save_checkpoint,
 )
 from pncdolfinx.optimize.ga import GAOptions, GeneticAlgorithm, refine_genes
-from pncdolfinx.params import ParameterError, _check, _finite, _whole_cells
+from pncdolfinx.validation import ParameterError, check_count, is_finite
+from pncdolfinx.validation import check as _check
+
+_finite = is_finite
 
 __all__ = ["Optimization", "OptimizationResult", "run_optimization"]
 
@@ -51,6 +54,10 @@ class Optimization:
             boundary once per frequency, candidates solve the cavity only) or ``"full"``
             (remesh and solve the whole device for every candidate).
         ranks_per_group: MPI ranks that evaluate one candidate together.
+        port: the output port whose Sigma region is measured (``""``: the device's objective
+            port, e.g. ``out`` of the drop filter, ``drop`` of the raising filter).
+        goal: ``"drop"`` (minimize E/E_ref, a drop filter) or ``"raise"`` (maximize it:
+            the fitness is 1 - E/E_ref, a raising filter).
         population, crossover, mutation, adaptive, elitism, selection, tournament_size,
         crossover_kind, unique, seed: the GA options (:class:`GAOptions`); ``unique``
             compares designs by their filtered pixels, the evaluation cache's key.
@@ -64,6 +71,8 @@ class Optimization:
     e_star: float = 1 / 30
     evaluator: str = "condensed"
     ranks_per_group: int = 1
+    port: str = ""
+    goal: str = "drop"
     population: int = 20
     crossover: float = 0.9
     mutation: float = 0.02
@@ -82,16 +91,20 @@ class Optimization:
                "must lie in (0, inf)")
         _check("Optimization", "N", self.N, isinstance(self.N, int) and self.N >= 2
                and self.N % 2 == 0, "pixels per side must be an even integer >= 2")
-        _whole_cells("Optimization", "generations", self.generations, minimum=1)
-        _whole_cells("Optimization", "refine_generations", self.refine_generations)
+        check_count("Optimization", "generations", self.generations, minimum=1)
+        check_count("Optimization", "refine_generations", self.refine_generations)
         _check("Optimization", "e_star", self.e_star, _finite(self.e_star)
                and 0 < self.e_star < 0.5, "minimum width must lie in (0, a/2)")
         _check("Optimization", "evaluator", self.evaluator,
                self.evaluator in ("condensed", "full"), "choose 'condensed' or 'full'")
-        _whole_cells("Optimization", "ranks_per_group", self.ranks_per_group, minimum=1)
+        check_count("Optimization", "ranks_per_group", self.ranks_per_group, minimum=1)
         _check("Optimization", "ranks_per_group", self.ranks_per_group,
                self.evaluator == "full" or self.ranks_per_group == 1,
                "the condensed evaluator runs on one rank per group")
+        _check("Optimization", "port", self.port, isinstance(self.port, str),
+               "must be a port name (a string)")
+        _check("Optimization", "goal", self.goal, self.goal in ("drop", "raise"),
+               "choose 'drop' (minimize E/E_ref) or 'raise' (maximize it)")
         self.ga_options(0)  # validates the GA fields
 
     def ga_options(self, stage: int) -> GAOptions:

@@ -13,9 +13,11 @@ import ufl
 __all__ = [
     "inplane_forms",
     "inplane_stress",
+    "poynting_n",
     "poynting_x",
     "sh_forms",
     "sh_stress",
+    "traction",
 ]
 
 
@@ -73,3 +75,35 @@ def poynting_x(u, omega: float, polarization: str, lam: float = 0.0):
         return -0.5 * omega * ufl.imag(s[0] * ufl.conj(u))
     s = inplane_stress(u, lam)
     return -0.5 * omega * ufl.imag(s[0, 0] * ufl.conj(u[0]) + s[1, 0] * ufl.conj(u[1]))
+
+
+def traction(u, polarization: str, lam: float, normal):
+    """Traction sigma . n of the field on a line of unit normal ``normal`` (physical region).
+
+    SH: the scalar sigma_zj n_j; in-plane: the vector sigma_ij n_j.
+    """
+    nx, ny = (float(c) for c in normal)
+    if polarization == "sh":
+        s = sh_stress(u)
+        return s[0] if (nx, ny) == (1.0, 0.0) else nx * s[0] + ny * s[1]
+    s = inplane_stress(u, lam)
+    if (nx, ny) == (1.0, 0.0):
+        return ufl.as_vector([s[0, 0], s[1, 0]])
+    return ufl.as_vector([nx * s[0, 0] + ny * s[0, 1], nx * s[1, 0] + ny * s[1, 1]])
+
+
+def poynting_n(u, omega: float, polarization: str, lam: float, normal):
+    """Time-averaged power flux density along ``normal``: <P>.n = -(omega/2) Im(t . conj u).
+
+    ``t = sigma . n`` is the traction; for n = +x this is :func:`poynting_x` exactly, and
+    n = -x gives its negative.
+    """
+    nx, ny = (float(c) for c in normal)
+    if (nx, ny) == (1.0, 0.0):
+        return poynting_x(u, omega, polarization, lam)
+    if (nx, ny) == (-1.0, 0.0):
+        return -poynting_x(u, omega, polarization, lam)
+    t = traction(u, polarization, lam, normal)
+    if polarization == "sh":
+        return -0.5 * omega * ufl.imag(t * ufl.conj(u))
+    return -0.5 * omega * ufl.imag(t[0] * ufl.conj(u[0]) + t[1] * ufl.conj(u[1]))

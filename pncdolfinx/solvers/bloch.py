@@ -59,6 +59,8 @@ from petsc4py import PETSc
 from scipy.spatial import cKDTree
 from slepc4py import SLEPc
 
+from pncdolfinx.solvers.lu import mumps_ksp
+
 __all__ = [
     "POLARIZATIONS",
     "BlochProblem",
@@ -519,11 +521,7 @@ class BlochProblem:
                 if self._same_pattern
                 else PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN
             )
-            ksp = st.getKSP()
-            ksp.setType(PETSc.KSP.Type.PREONLY)
-            pc = ksp.getPC()
-            pc.setType(PETSc.PC.Type.LU)
-            pc.setFactorSolverType("mumps")
+            mumps_ksp(st.getKSP())
             self._eps = eps
         return self._eps
 

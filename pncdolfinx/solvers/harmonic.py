@@ -31,9 +31,11 @@ import dolfinx.fem.petsc
 import ufl
 from petsc4py import PETSc
 
-from pncdolfinx.params import PML, ParameterError
-from pncdolfinx.physics.elastic import inplane_forms, poynting_x, sh_forms
+from pncdolfinx.params import PML
+from pncdolfinx.physics.elastic import inplane_forms, poynting_n, sh_forms
 from pncdolfinx.physics.pml import stretch
+from pncdolfinx.solvers.lu import mumps_ksp
+from pncdolfinx.validation import ParameterError
 
 __all__ = ["BOUNDARY_KINDS", "POLARIZATIONS", "Factorization", "HarmonicProblem"]
 
@@ -48,13 +50,7 @@ class Factorization:
 
     def __init__(self, A, comm, *, prefix: str = "pnc_harmonic_"):
         self.A = A
-        self.ksp = PETSc.KSP().create(comm)
-        self.ksp.setOptionsPrefix(prefix)
-        self.ksp.setOperators(A)
-        self.ksp.setType(PETSc.KSP.Type.PREONLY)
-        pc = self.ksp.getPC()
-        pc.setType(PETSc.PC.Type.LU)
-        pc.setFactorSolverType("mumps")
+        self.ksp = mumps_ksp(PETSc.KSP().create(comm), operator=A, prefix=prefix)
         self.ksp.setFromOptions()
 
     def refactor(self) -> None:
@@ -224,20 +220,39 @@ class HarmonicProblem:
         local = dolfinx.fem.assemble_scalar(dolfinx.fem.form(form))
         return complex(self.comm.allreduce(local))
 
-    def line_flux(self, u, omega: float, group: str) -> float:
-        """Time-averaged power through a facet group, normal +x (positive: to the right)."""
+    def line_flux(self, u, omega: float, group: str, normal=(1.0, 0.0)) -> float:
+        """Time-averaged power through a facet group along ``normal`` (default +x)."""
         tag = self.dm.facet_groups[group]
-        p = poynting_x(u, omega, self.polarization, self.lam)
+        p = poynting_n(u, omega, self.polarization, self.lam, normal)
         form = ufl.avg(p) * self.dm.measure("dS")(tag) + p * self.dm.measure("ds")(tag)
         return self._scalar(form).real
 
-    def area_flux(self, u, omega: float, group: str = "sigma_out") -> float:
-        """Area average of <P_x> over a cell group: the paper's objective E(omega)."""
+    def area_flux(self, u, omega: float, group: str = "sigma_out", normal=(1.0, 0.0)) -> float:
+        """Area average of <P>.n over a cell group: the paper's objective E(omega)."""
         tag = self.dm.cell_groups[group]
         dx = self.dm.measure("dx")(tag)
         one = dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(1.0))
         area = self._scalar(one * dx).real
-        return self._scalar(poynting_x(u, omega, self.polarization, self.lam) * dx).real / area
+        p = poynting_n(u, omega, self.polarization, self.lam, normal)
+        return self._scalar(p * dx).real / area
+
+    def boundary_fluxes(self, u, omega: float) -> dict[str, float]:
+        """Outward power through the boundary of the physical region, piece by piece.
+
+        The boundary of ``layout.interior`` (where the PMLs begin) is cut into the crossings
+        of the guides' strips, named ``<side>:<k>`` (k the strip's index), and the rest of
+        each side, named ``<side>``. Their sum is all the power that reaches the PMLs.
+        """
+        if getattr(self, "_boundary_tags", None) is None:
+            self._boundary_tags = _boundary_tags(self.dm)
+        mt, names = self._boundary_tags
+        dS = ufl.Measure("dS", domain=self.mesh, subdomain_data=mt)
+        ds = ufl.Measure("ds", domain=self.mesh, subdomain_data=mt)
+        out = {}
+        for tag, (name, normal) in names.items():
+            p = poynting_n(u, omega, self.polarization, self.lam, normal)
+            out[name] = self._scalar(ufl.avg(p) * dS(tag) + p * ds(tag)).real
+        return out
 
     def cell_energy(self, u, group: str) -> float:
         """Int |u|^2 over a cell group (the cavity intensity of the paper's Figs. 6, 12)."""
@@ -262,3 +277,53 @@ class HarmonicProblem:
         else:
             k, m = inplane_forms(u, u, self.lam, self.sx, self.sy, dx)
         return 0.5 * omega * self._scalar(k - omega**2 * m).imag
+
+
+_SIDES = {"left": (-1.0, 0.0), "right": (1.0, 0.0), "bottom": (0.0, -1.0), "top": (0.0, 1.0)}
+
+
+def _boundary_tags(dm):
+    """Facet tags of the physical region's boundary: guide crossings and the rest per side."""
+    layout = dm.layout
+    r = layout.interior
+    mesh = dm.mesh
+    fdim = mesh.topology.dim - 1
+    tol = 1e-7
+    names: dict[int, tuple[str, tuple[float, float]]] = {}
+    facets, values = [], []
+    sides = {"left": (0, r.x0, r.y0, r.y1), "right": (0, r.x1, r.y0, r.y1),
+             "bottom": (1, r.y0, r.x0, r.x1), "top": (1, r.y1, r.x0, r.x1)}
+    tag = 0
+    for side, (axis, c, lo, hi) in sides.items():
+        if layout.pml_thickness[list(_SIDES).index(side)] <= 0:
+            continue
+        pieces = []
+        for k, s in enumerate(layout.strips):  # a strip crossing this side: a guide's end
+            a0, a1 = (s.y0, s.y1) if axis == 0 else (s.x0, s.x1)
+            b0, b1 = (s.x0, s.x1) if axis == 0 else (s.y0, s.y1)
+            if b0 < c - tol and b1 > c + tol and a0 >= lo - tol and a1 <= hi + tol:
+                pieces.append((f"{side}:{k}", a0, a1))
+
+        def on(x, axis=axis, c=c, lo=lo, hi=hi):
+            t = x[1 - axis]
+            return (np.abs(x[axis] - c) < tol) & (t > lo - tol) & (t < hi + tol)
+
+        found = dolfinx.mesh.locate_entities(mesh, fdim, on)
+        mid = dolfinx.mesh.compute_midpoints(mesh, fdim, found)[:, 1 - axis] if len(
+            found) else np.zeros(0)
+        rest = np.ones(len(found), dtype=bool)
+        for name, a0, a1 in pieces:
+            tag += 1
+            inside = (mid > a0 - tol) & (mid < a1 + tol)
+            names[tag] = (name, _SIDES[side])
+            facets.append(found[inside])
+            values.append(np.full(inside.sum(), tag, dtype=np.int32))
+            rest &= ~inside
+        tag += 1
+        names[tag] = (side, _SIDES[side])
+        facets.append(found[rest])
+        values.append(np.full(rest.sum(), tag, dtype=np.int32))
+    f = np.concatenate(facets) if facets else np.zeros(0, dtype=np.int32)
+    v = np.concatenate(values) if values else np.zeros(0, dtype=np.int32)
+    order = np.argsort(f)
+    return dolfinx.mesh.meshtags(mesh, fdim, f[order].astype(np.int32), v[order]), names

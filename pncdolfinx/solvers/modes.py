@@ -21,10 +21,10 @@ from pncdolfinx import _stack  # noqa: F401  (must precede dolfinx/petsc4py/slep
 import dolfinx
 import dolfinx.fem
 import ufl
-from petsc4py import PETSc
 from slepc4py import SLEPc
 
 from pncdolfinx.params import W_from_omega_hat, omega_hat_from_W
+from pncdolfinx.solvers.lu import mumps_ksp
 
 __all__ = ["Mode", "ModeNotFoundError", "complex_modes"]
 
@@ -102,10 +102,7 @@ def complex_modes(problem, W_target: float, *, nev: int = 6, region: str = "cavi
     st = eps.getST()
     st.setType(SLEPc.ST.Type.SINVERT)
     st.setShift(lam0)
-    ksp = st.getKSP()
-    ksp.setType(PETSc.KSP.Type.PREONLY)
-    ksp.getPC().setType(PETSc.PC.Type.LU)
-    ksp.getPC().setFactorSolverType("mumps")
+    mumps_ksp(st.getKSP())
     eps.setTolerances(tol, max_it)
     eps.setFromOptions()
     eps.solve()
