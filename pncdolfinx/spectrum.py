@@ -154,9 +154,9 @@ class PowerBalance:
 
     ``source`` is the power the line load injects; ``pml`` the power absorbed in the PMLs
     (equal to ``source`` for any discrete solution of the lossless device); ``boundary``
-    the outward flux through the pieces of the physical region's boundary (guide crossings
-    ``<side>:<k>`` and the rest of each side), so ``source = sum(boundary)`` up to the
-    discretisation error of the fluxes; ``ports`` the power through each port's line along
+    the outward flux through the pieces of the physical region's boundary (``<side>:<k>``
+    the end of guide k, ``<side>`` a side no guide crosses), so ``source = sum(boundary)``
+    up to the discretisation error of the fluxes; ``ports`` the power through each port's line along
     its normal.
     """
 
@@ -172,7 +172,7 @@ class PowerBalance:
 
     @property
     def radiated(self) -> float:
-        """Power leaving through the crystal between the guides (leakage, tiny in a gap)."""
+        """Power leaving through sides no guide crosses (leakage, tiny in a gap)."""
         return sum(v for k, v in self.boundary.items() if ":" not in k)
 
     @property

@@ -239,9 +239,11 @@ class HarmonicProblem:
     def boundary_fluxes(self, u, omega: float) -> dict[str, float]:
         """Outward power through the boundary of the physical region, piece by piece.
 
-        The boundary of ``layout.interior`` (where the PMLs begin) is cut into the crossings
-        of the guides' strips, named ``<side>:<k>`` (k the strip's index), and the rest of
-        each side, named ``<side>``. Their sum is all the power that reaches the PMLs.
+        The boundary of ``layout.interior`` (where the PMLs begin) is cut into the ends of the
+        guides, named ``<side>:<k>`` (k the index of the guide's strip; each facet of a side
+        that guides cross belongs to the guide whose axis is nearest, since a guided mode's
+        tails run through the crystal beside the strip), and the sides that no guide
+        crosses, named ``<side>``. Their sum is all the power that reaches the PMLs.
         """
         if getattr(self, "_boundary_tags", None) is None:
             self._boundary_tags = _boundary_tags(self.dm)
@@ -297,32 +299,33 @@ def _boundary_tags(dm):
     for side, (axis, c, lo, hi) in sides.items():
         if layout.pml_thickness[list(_SIDES).index(side)] <= 0:
             continue
-        pieces = []
-        for k, s in enumerate(layout.strips):  # a strip crossing this side: a guide's end
+        pieces = []  # strips crossing this side: the ends of guides
+        for k, s in enumerate(layout.strips):
             a0, a1 = (s.y0, s.y1) if axis == 0 else (s.x0, s.x1)
             b0, b1 = (s.x0, s.x1) if axis == 0 else (s.y0, s.y1)
             if b0 < c - tol and b1 > c + tol and a0 >= lo - tol and a1 <= hi + tol:
-                pieces.append((f"{side}:{k}", a0, a1))
+                pieces.append((f"{side}:{k}", 0.5 * (a0 + a1)))
 
         def on(x, axis=axis, c=c, lo=lo, hi=hi):
             t = x[1 - axis]
             return (np.abs(x[axis] - c) < tol) & (t > lo - tol) & (t < hi + tol)
 
         found = dolfinx.mesh.locate_entities(mesh, fdim, on)
+        if not pieces:  # no guide ends here: the crystal's side, all of it
+            pieces = [(side, None)]
         mid = dolfinx.mesh.compute_midpoints(mesh, fdim, found)[:, 1 - axis] if len(
             found) else np.zeros(0)
-        rest = np.ones(len(found), dtype=bool)
-        for name, a0, a1 in pieces:
+        centres = np.array([0.0 if m is None else m for _, m in pieces])
+        # a guided mode's tails run through the crystal beside its strip: every facet of a
+        # side belongs to the guide whose axis is nearest
+        nearest = np.argmin(np.abs(mid[:, None] - centres[None, :]), axis=1) if len(
+            found) else np.zeros(0, dtype=int)
+        for k, (name, _) in enumerate(pieces):
             tag += 1
-            inside = (mid > a0 - tol) & (mid < a1 + tol)
             names[tag] = (name, _SIDES[side])
-            facets.append(found[inside])
-            values.append(np.full(inside.sum(), tag, dtype=np.int32))
-            rest &= ~inside
-        tag += 1
-        names[tag] = (side, _SIDES[side])
-        facets.append(found[rest])
-        values.append(np.full(rest.sum(), tag, dtype=np.int32))
+            sel = nearest == k
+            facets.append(found[sel])
+            values.append(np.full(sel.sum(), tag, dtype=np.int32))
     f = np.concatenate(facets) if facets else np.zeros(0, dtype=np.int32)
     v = np.concatenate(values) if values else np.zeros(0, dtype=np.int32)
     order = np.argsort(f)

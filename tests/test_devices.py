@@ -1,0 +1,203 @@
+"""Device families: meshes and areas, power balance, symmetry, coupling, bad input."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from pncdolfinx.config import config_from_dict
+from pncdolfinx.geometry.devices import FAMILIES, device_layout, reference_layout
+from pncdolfinx.geometry.layouts import GeometryError
+from pncdolfinx.params import (
+    PML,
+    Cavity,
+    DeviceConfig,
+    Hetero,
+    Lattice,
+    ParameterError,
+    Ports,
+    RaisingFilter,
+    Resolution,
+    TSplitter,
+    Waveguide,
+    omega_hat_from_W,
+)
+
+RESONANT = Lattice(inclusion="resonant", core_r_over_a=0.3, bridge_width=0.06)
+RES = Resolution(h_bulk=0.15)
+WG = Waveguide(n_rows=3, n_cols=9)
+PORTS = Ports(sigma_length=2.0, gamma_out_x=2.5)
+PML_SMALL = PML(left=3, right=3, bottom=1, top=1)
+
+
+def small(device: str, **kw) -> DeviceConfig:
+    """A small device of each family (a few 1e4 cells at h = 0.15 a)."""
+    base = dict(waveguide=WG, cavity=Cavity(N=6, H=1), ports=PORTS, pml=PML_SMALL,
+                resolution=RES)
+    opts = {"drop_filter": None, "raising_filter": RaisingFilter(D=1),
+            "raising_filter_2": RaisingFilter(D=1, cavities=2, spacing=2),
+            "hetero": Hetero(lattice=RESONANT, cavity=Cavity(N=6, H=1)),
+            "t_splitter": TSplitter(junction=5, n_right=3, port_offset=1.5, cavity=True)}[device]
+    if device == "t_splitter":
+        base.update(ports=Ports(sigma_length=1.0), pml=PML(left=3, right=1, bottom=3, top=3))
+    base.update(kw)
+    return DeviceConfig(device=device.removesuffix("_2"), options=opts, **base)
+
+
+CASES = ["drop_filter", "raising_filter", "raising_filter_2", "hetero", "t_splitter"]
+
+
+def problem(cfg, pol, cache, layout=None):
+    from mpi4py import MPI
+
+    from pncdolfinx.spectrum import harmonic_problem
+
+    return harmonic_problem(cfg, layout or device_layout(cfg), pol, comm=MPI.COMM_WORLD,
+                            cache=cache)
+
+
+def test_every_family_is_registered_with_its_table():
+    assert {"drop_filter", "raising_filter", "hetero", "t_splitter"} <= set(FAMILIES)
+    for name in ("raising_filter", "hetero", "t_splitter"):
+        assert FAMILIES[name].table == name and FAMILIES[name].options is not None
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_family_meshes_with_exact_group_areas(case, mesh_cache):
+    from pncdolfinx.meshing import create_mesh
+
+    cfg = small(case)
+    for layout in (device_layout(cfg), reference_layout(cfg)):
+        dm = create_mesh(layout, cfg.resolution, cache=mesh_cache)
+        areas, exact = dm.areas(), layout.analytic_areas()
+        assert set(areas) == set(exact)
+        for name, a in exact.items():
+            assert areas[name] == pytest.approx(a, rel=1e-6, abs=1e-9), name
+        lengths = dm.lengths()
+        for name, seg in layout.lines:
+            assert lengths[name] == pytest.approx(seg.length, rel=1e-9), name
+
+
+def test_reference_restores_every_design_cell():
+    cfg = small("raising_filter_2")
+    dev, ref = device_layout(cfg), reference_layout(cfg)
+    assert len(dev.cavities) == 2 and ref.cavities == ()
+    assert len(ref.holes()[0]) == len(dev.holes()[0]) + 2
+    assert [p.name for p in ref.ports] == [p.name for p in dev.ports]
+
+
+def test_resonant_inclusion_area_is_exact():
+    from pncdolfinx.geometry.inclusions import ResonantHole
+
+    inc = ResonantHole(0.45, 0.3, 0.06)
+    # Monte Carlo-free check: integrate the indicator on a fine polar grid
+    r = np.linspace(0.3, 0.45, 4001)[:-1] + 0.15 / 8000
+    t = np.linspace(0, 2 * np.pi, 8001)[:-1] + np.pi / 8000
+    R, T = np.meshgrid(r, t)
+    x, y = R * np.cos(T), R * np.sin(T)
+    vac = ~((np.abs(x) < 0.03) | (np.abs(y) < 0.03))
+    numeric = (vac * R).sum() * (0.15 / 4000) * (2 * np.pi / 8000)
+    assert inc.vacuum_area() == pytest.approx(numeric, rel=2e-4)
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_power_balance_sh(case, mesh_cache):
+    from pncdolfinx.spectrum import power_balance
+
+    cfg = small(case)
+    hp = problem(cfg, "sh", mesh_cache)
+    om = float(omega_hat_from_W(0.63))
+    b = power_balance(hp, hp.solve(om), om)
+    assert b.source > 0
+    assert b.pml == pytest.approx(b.source, rel=1e-8)  # exact for the discrete solution
+    assert b.error < 0.01  # source = outflow through the physical region's boundary
+    assert abs(b.radiated) < 0.01 * b.source  # in the gap, power leaves by the guides only
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", CASES)
+def test_power_balance_inplane(case, mesh_cache):
+    from pncdolfinx.spectrum import power_balance
+
+    cfg = small(case)
+    hp = problem(cfg, "inplane", mesh_cache)
+    om = float(omega_hat_from_W(0.5243017))
+    b = power_balance(hp, hp.solve(om), om)
+    assert b.source > 0
+    assert b.pml == pytest.approx(b.source, rel=1e-8)
+    assert b.error < 0.01
+    assert abs(b.radiated) < 0.01 * b.source
+
+
+def test_raising_filter_without_cavities_keeps_the_power_in_its_guide(mesh_cache):
+    cfg = small("raising_filter_2")
+    hp = problem(cfg, "sh", mesh_cache, layout=reference_layout(cfg))
+    om = float(omega_hat_from_W(0.63))
+    u = hp.solve(om)
+    p_in = hp.line_flux(u, om, "gamma_in")
+    p_drop = hp.line_flux(u, om, "gamma_drop")
+    p_back = -hp.line_flux(u, om, "gamma_back")
+    assert p_in > 0
+    assert abs(p_drop) < 1e-3 * p_in and abs(p_back) < 1e-3 * p_in
+
+
+def test_t_splitter_branches_are_mirror_images(mesh_cache):
+    """Up and down carry the same power, to the mirror asymmetry of the unstructured mesh."""
+    cfg = small("t_splitter")
+    hp = problem(cfg, "sh", mesh_cache)
+    om = float(omega_hat_from_W(0.63))
+    u = hp.solve(om)
+    up = hp.line_flux(u, om, "gamma_up", (0.0, 1.0))
+    down = hp.line_flux(u, om, "gamma_down", (0.0, -1.0))
+    p_in = hp.line_flux(u, om, "gamma_in")
+    assert up > 0.1 * p_in
+    assert abs(up - down) < 1e-3 * up
+
+
+def test_hetero_incidence_from_the_right_mirrors_the_ports():
+    left = device_layout(small("hetero"))
+    cfg = small("hetero")
+    right = device_layout(dataclasses.replace(
+        cfg, options=dataclasses.replace(cfg.options, incidence="right")))
+    sl, sr = dict(left.lines)["source"], dict(right.lines)["source"]
+    assert sr.x0 == pytest.approx(WG.n_cols - sl.x0)
+    assert right.port("out").normal == (-1.0, 0.0)
+    assert dict(right.monitors)["sigma_out"].x0 == 0.0
+
+
+# ------------------------------------------------------------------ bad input
+@pytest.mark.parametrize("table, match", [
+    ({"device": "t_splitter", "ports": {"gamma_in_x": 6.0}},
+     r"Ports.gamma_in_x = 6.0 must lie on the input arm"),
+    ({"device": "raising_filter", "ports": {"gamma_out_x": 30.0}},
+     r"Gamma_in .* must lie before Gamma_out"),
+    ({"device": "raising_filter", "cavity": {"column": 40}}, r"Cavity.column"),
+    ({"device": "t_splitter", "t_splitter": {"cavity": True, "gap": 9}}, r"TSplitter.gap"),
+    ({"device": "t_splitter", "t_splitter": {"junction": 2.5}}, r"TSplitter.junction"),
+    ({"device": "t_splitter", "t_splitter": {"port_offset": 9}}, r"TSplitter.port_offset"),
+    ({"device": "hetero", "hetero": {"split": 40}}, r"Hetero.split"),
+    ({"device": "hetero", "hetero": {"cavity": {"column": 30}}}, r"Hetero.cavity.column"),
+    ({"device": "hetero", "hetero": {"incidence": "up"}}, r"Hetero.incidence"),
+    ({"device": "drop_filter", "raising_filter": {}}, r"\[raising_filter\] belongs to"),
+    ({"device": "spiral"}, r"device = 'spiral' is not a device family"),
+    ({"lattice": {"inclusion": "resonant", "core_r_over_a": 0.5}},
+     r"Lattice.core_r_over_a"),
+    ({"lattice": {"inclusion": "resonant", "core_r_over_a": 0.3, "bridge_width": 0.4}},
+     r"Lattice.bridge_width"),
+])
+def test_bad_device_input_names_the_parameter(table, match):
+    with pytest.raises(ParameterError, match=match):
+        device_layout(config_from_dict(table))
+
+
+def test_cavities_that_overlap_a_guide_or_each_other_are_refused():
+    cfg = small("raising_filter_2")
+    with pytest.raises(GeometryError, match="cavity_2"):
+        # D = 0 and spacing 0 would put both cavities in one row: not allowed by spacing >= 1
+        device_layout(dataclasses.replace(cfg, options=RaisingFilter(D=1, cavities=2,
+                                                                     spacing=2, offset=9)))
+
+
+def test_port_inside_a_pml_is_refused():
+    with pytest.raises(GeometryError, match="Ports.source_x .* PML"):
+        device_layout(small("raising_filter", ports=Ports(source_x=9.5, gamma_in_x=9.7)))
