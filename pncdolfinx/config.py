@@ -152,7 +152,7 @@ def _build(section: str, cls, table, source: str, base_dir: Path | None):
     kwargs = dict(table)
     for f in dataclasses.fields(cls):  # sub-tables, e.g. [hetero.lattice]
         sub = SECTIONS.get(f.name)
-        if sub is not None and f.name in kwargs and cls not in SECTIONS.values():
+        if sub is not None and f.name in kwargs and f.default_factory is sub:
             kwargs[f.name] = _build(f"{section}.{f.name}", sub, kwargs[f.name], source,
                                     base_dir)
     if cls is Cavity and "design" in kwargs:

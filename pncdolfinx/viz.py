@@ -26,14 +26,20 @@ __all__ = [
 _GROUP_COLOURS = {
     "solid": "#b9c6d6",
     "cavity": "#f2b35e",
+    "cavity_2": "#f2b35e",
     "sigma_out": "#8fd18b",
+    "sigma_drop": "#8fd18b",
+    "sigma_up": "#8fd18b",
+    "sigma_down": "#8fd18b",
     "pml_left": "#d9d9d9",
     "pml_right": "#d9d9d9",
     "pml_bottom": "#ebebeb",
     "pml_top": "#ebebeb",
     "pml_corners": "#f5f5f5",
 }
-_LINE_COLOURS = {"source": "#d62728", "gamma_in": "#1f77b4", "gamma_out": "#9467bd"}
+_LINE_COLOURS = {"source": "#d62728", "gamma_in": "#1f77b4", "gamma_out": "#9467bd",
+                 "gamma_drop": "#2ca02c", "gamma_back": "#17becf", "gamma_up": "#9467bd",
+                 "gamma_down": "#2ca02c"}
 
 
 def _pyplot():
@@ -130,9 +136,9 @@ def plot_mesh(path: str | Path, layout: Layout, out: str | Path, *, title: str =
         half = 1.6
     else:
         (cx, cy), half = box.center, 0.6 * max(box.x1 - box.x0, box.y1 - box.y0)
-    aspect = (box.x1 - box.x0) / (box.y1 - box.y0)
-    fig, axes = plt.subplots(1, 2, figsize=(6.0 * min(aspect, 2.5) + 5.0, 6.0),
-                             gridspec_kw={"width_ratios": [min(aspect, 2.5), 1.0]})
+    aspect = min(max((box.x1 - box.x0) / (box.y1 - box.y0), 0.8), 2.5)  # of the first panel
+    fig, axes = plt.subplots(1, 2, figsize=(6.0 * aspect + 5.0, 6.0),
+                             gridspec_kw={"width_ratios": [aspect, 1.0]})
     for k, ax in enumerate(axes):
         for name, tri in groups.items():
             colour = _GROUP_COLOURS.get(name, "#c7b3e6")

@@ -201,3 +201,31 @@ def test_cavities_that_overlap_a_guide_or_each_other_are_refused():
 def test_port_inside_a_pml_is_refused():
     with pytest.raises(GeometryError, match="Ports.source_x .* PML"):
         device_layout(small("raising_filter", ports=Ports(source_x=9.5, gamma_in_x=9.7)))
+
+
+# ------------------------------------------------------------------ optimization on families
+@pytest.mark.parametrize("case, goal", [("raising_filter", "raise"), ("hetero", "drop"),
+                                        ("t_splitter", "drop")])
+def test_condensed_equals_glued_solve_on_each_family(case, goal, mesh_cache):
+    from pncdolfinx.optimize.condensed import CondensedEvaluator
+    from pncdolfinx.optimize.filters import random_feasible_designs
+
+    cfg = small(case, cavity=Cavity(N=6, H=1))
+    ev = CondensedEvaluator(cfg, "sh", 0.63, cache=mesh_cache, goal=goal)
+    assert ev.port.name == {"raising_filter": "drop", "hetero": "out",
+                            "t_splitter": "up"}[case]
+    for d in [*random_feasible_designs(6, 2, 5), np.ones((6, 6), dtype=np.int8)]:
+        res = ev.evaluate(d)
+        E, phi = ev.glued_solve(d)
+        assert res.feasible
+        assert res.E == pytest.approx(E, rel=1e-8)
+        assert res.seconds["phi_out"] == pytest.approx(phi, rel=1e-8)
+        expect = E / ev.E_ref if goal == "drop" else 1.0 - E / ev.E_ref
+        assert res.fitness == pytest.approx(expect, rel=1e-8)
+
+
+def test_two_cavity_raising_filter_has_no_single_design_cell(mesh_cache):
+    from pncdolfinx.optimize.condensed import design_cell
+
+    with pytest.raises(ParameterError, match="two cavities"):
+        design_cell(device_layout(small("raising_filter_2")))
