@@ -167,8 +167,8 @@ def test_hetero_incidence_from_the_right_mirrors_the_ports():
 
 # ------------------------------------------------------------------ bad input
 @pytest.mark.parametrize("table, match", [
-    ({"device": "t_splitter", "ports": {"gamma_in_x": 6.0}},
-     r"Ports.gamma_in_x = 6.0 must lie on the input arm"),
+    ({"device": "t_splitter", "ports": {"gamma_in_x": 8.0}},
+     r"Ports.gamma_in_x = 8.0 must lie on the input arm"),
     ({"device": "raising_filter", "ports": {"gamma_out_x": 30.0}},
      r"Gamma_in .* must lie before Gamma_out"),
     ({"device": "raising_filter", "cavity": {"column": 40}}, r"Cavity.column"),
@@ -190,10 +190,9 @@ def test_bad_device_input_names_the_parameter(table, match):
         device_layout(config_from_dict(table))
 
 
-def test_cavities_that_overlap_a_guide_or_each_other_are_refused():
+def test_a_cavity_off_its_lattice_block_is_refused():
     cfg = small("raising_filter_2")
-    with pytest.raises(GeometryError, match="cavity_2"):
-        # D = 0 and spacing 0 would put both cavities in one row: not allowed by spacing >= 1
+    with pytest.raises(GeometryError, match="RaisingFilter.offset: the cavity cell"):
         device_layout(dataclasses.replace(cfg, options=RaisingFilter(D=1, cavities=2,
                                                                      spacing=2, offset=9)))
 
