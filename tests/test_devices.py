@@ -100,33 +100,20 @@ def test_resonant_inclusion_area_is_exact():
     assert inc.vacuum_area() == pytest.approx(numeric, rel=2e-4)
 
 
+@pytest.mark.parametrize("pol, W", [("sh", 0.63),
+                                    pytest.param("inplane", 0.5243017, marks=pytest.mark.slow)])
 @pytest.mark.parametrize("case", CASES)
-def test_power_balance_sh(case, mesh_cache):
+def test_power_balance(case, pol, W, mesh_cache):
     from pncdolfinx.spectrum import power_balance
 
     cfg = small(case)
-    hp = problem(cfg, "sh", mesh_cache)
-    om = float(omega_hat_from_W(0.63))
+    hp = problem(cfg, pol, mesh_cache)
+    om = float(omega_hat_from_W(W))
     b = power_balance(hp, hp.solve(om), om)
     assert b.source > 0
     assert b.pml == pytest.approx(b.source, rel=1e-8)  # exact for the discrete solution
     assert b.error < 0.01  # source = outflow through the physical region's boundary
     assert abs(b.radiated) < 0.01 * b.source  # in the gap, power leaves by the guides only
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("case", CASES)
-def test_power_balance_inplane(case, mesh_cache):
-    from pncdolfinx.spectrum import power_balance
-
-    cfg = small(case)
-    hp = problem(cfg, "inplane", mesh_cache)
-    om = float(omega_hat_from_W(0.5243017))
-    b = power_balance(hp, hp.solve(om), om)
-    assert b.source > 0
-    assert b.pml == pytest.approx(b.source, rel=1e-8)
-    assert b.error < 0.01
-    assert abs(b.radiated) < 0.01 * b.source
 
 
 def test_raising_filter_without_cavities_keeps_the_power_in_its_guide(mesh_cache):
@@ -170,7 +157,7 @@ def test_hetero_incidence_from_the_right_mirrors_the_ports():
     ({"device": "t_splitter", "ports": {"gamma_in_x": 8.0}},
      r"Ports.gamma_in_x = 8.0 must lie on the input arm"),
     ({"device": "raising_filter", "ports": {"gamma_out_x": 30.0}},
-     r"Gamma_in .* must lie before Gamma_out"),
+     r"Gamma_in .* must lie left of Gamma_out"),
     ({"device": "raising_filter", "cavity": {"column": 40}}, r"Cavity.column"),
     ({"device": "t_splitter", "t_splitter": {"cavity": True, "gap": 9}}, r"TSplitter.gap"),
     ({"device": "t_splitter", "t_splitter": {"junction": 2.5}}, r"TSplitter.junction"),
@@ -227,4 +214,4 @@ def test_two_cavity_raising_filter_has_no_single_design_cell(mesh_cache):
     from pncdolfinx.optimize.condensed import design_cell
 
     with pytest.raises(ParameterError, match="two cavities"):
-        design_cell(device_layout(small("raising_filter_2")))
+        design_cell(small("raising_filter_2"))

@@ -22,43 +22,23 @@ from pncdolfinx.geometry.layouts import (
     Port,
     Rect,
     Segment,
+    cavity_place,
     drop_filter,
     guide_ports,
+    line_positions,
+    pml_cells,
+    strip_width,
+    w1_section,
 )
 from pncdolfinx.params import Hetero, RaisingFilter, TSplitter
 
 __all__ = ["hetero", "raising_filter", "t_splitter", "t_splitter_incident"]
 
 
-def _pml(cfg):
-    p = cfg.pml
-    return int(p.left), int(p.right), int(p.bottom), int(p.top)
-
-
-def _check_w(cfg, family: str) -> float:
-    w = float(cfg.waveguide.w)
-    if w <= 0:
-        raise GeometryError(f"{family}: Waveguide.w = {w} must be > 0 (the strips carry the "
-                            "guided waves, the ports and the Sigma regions)")
-    return w
-
-
-def _check_ports_x(cfg, family: str, length: float) -> tuple[float, float, float]:
-    """X of source, Gamma_in and Gamma_out on a guide of ``length`` cells (from its input)."""
-    p = cfg.ports
-    x_out = length - p.gamma_out_x
-    for name in ("source_x", "gamma_in_x"):
-        if not 0 < getattr(p, name) < length:
-            raise GeometryError(f"{family}: Ports.{name} = {getattr(p, name)} puts the line "
-                                f"outside the crystal (0 < x < {length:g}): it would lie in "
-                                "the PML")
-    if not p.gamma_in_x < x_out:
-        raise GeometryError(f"{family}: Gamma_in (x = {p.gamma_in_x}) must lie before Gamma_out "
-                            f"(x = {x_out:g}, Ports.gamma_out_x = {p.gamma_out_x} from the end)")
-    if p.sigma_length > length - p.gamma_in_x:
-        raise GeometryError(f"{family}: Ports.sigma_length = {p.sigma_length} does not fit "
-                            f"after Gamma_in on a guide of {length:g} cells")
-    return p.source_x, p.gamma_in_x, x_out
+def _dims(cfg, device: str) -> tuple[float, int, int, tuple[int, int, int, int]]:
+    """Strip width, columns, rows on each side of a guide, and PML cells of a config."""
+    wg = cfg.waveguide
+    return (strip_width(wg, device), int(wg.n_cols), int(wg.n_rows), pml_cells(cfg.pml))
 
 
 def _cavity(name: str, block: Block, i: int, j: int, design, param: str):
@@ -93,10 +73,7 @@ def raising_filter(cfg, *, repair: bool = False) -> Layout:
     """
     opts = cfg.options or RaisingFilter()
     fam = "raising filter"
-    w = _check_w(cfg, fam)
-    wg = cfg.waveguide
-    n_cols, n_rows = int(wg.n_cols), int(wg.n_rows)
-    left, right, bottom, top = _pml(cfg)
+    w, n_cols, n_rows, (left, right, bottom, top) = _dims(cfg, fam)
     D = int(opts.D)
     n_mid = 2 * D + 1 if opts.cavities == 1 else 2 * D + int(opts.spacing) + 1
     inc = inclusion_of(cfg.lattice)
@@ -116,7 +93,7 @@ def raising_filter(cfg, *, repair: bool = False) -> Layout:
                              "RaisingFilter.offset")
         cavities.append(c2)
     _no_overlap(cavities, strips, fam)
-    xs, xi, xo = _check_ports_x(cfg, fam, n_cols)
+    xs, xi, xo = line_positions(cfg.ports, n_cols, fam)
     lines = (("source", Segment(xs, -0.5 * w, xs, 0.5 * w)),
              ("gamma_in", Segment(xi, -0.5 * w, xi, 0.5 * w)),
              ("gamma_out", Segment(xo, -0.5 * w, xo, 0.5 * w)),
@@ -148,10 +125,7 @@ def hetero(cfg, *, repair: bool = False) -> Layout:
     """
     opts = cfg.options or Hetero()
     fam = "hetero-structure"
-    w = _check_w(cfg, fam)
-    wg = cfg.waveguide
-    n_cols, n_rows = int(wg.n_cols), int(wg.n_rows)
-    left, right, bottom, top = _pml(cfg)
+    w, n_cols, n_rows, (left, right, bottom, top) = _dims(cfg, fam)
     split = n_cols // 2 if opts.split is None else int(opts.split)
     if not 1 <= split <= n_cols - 1:
         raise GeometryError(f"{fam}: Hetero.split = {split} must lie in [1, {n_cols - 1}] "
@@ -161,22 +135,16 @@ def hetero(cfg, *, repair: bool = False) -> Layout:
                 (opts.lattice, opts.cavity, split, n_cols - split + right, split, n_cols - split,
                  "Hetero.cavity"))
     for k, (lat, cav, x0, nx, first, ncols, pname) in enumerate(sections):
-        inc = inclusion_of(lat)
-        below = Block(x0, -0.5 * w - n_rows - bottom, nx, n_rows + bottom, inc)
-        above = Block(x0, 0.5 * w, nx, n_rows + top, inc)
-        if not 0 <= cav.H <= n_rows - 1:
-            raise GeometryError(f"{fam}: {pname}.H = {cav.H} must lie in [0, {n_rows - 1}]")
-        col = ncols // 2 if cav.column is None else int(cav.column)
-        if not 0 <= col < ncols:
-            raise GeometryError(f"{fam}: {pname}.column = {col} must lie in [0, {ncols - 1}] "
-                                "(the cavity must stay in its own section)")
+        below, above, _ = w1_section(x0, nx, w, n_rows + bottom, n_rows + top,
+                                      inclusion_of(lat))
+        col, H = cavity_place(cav, n_rows, ncols, fam, pname)  # column within its section
         design = check_connected(cav.pixels, repair=repair)
-        above, c = _cavity("cavity" if k == 0 else "cavity_2", above, first + col - x0,
-                           int(cav.H), design, f"{pname}.column")
+        above, c = _cavity("cavity" if k == 0 else "cavity_2", above, first + col - x0, H,
+                           design, f"{pname}.column")
         blocks += [below, above]
         cavities.append(c)
     strips = (Rect(-left, -0.5 * w, n_cols + right, 0.5 * w),)
-    xs, xi, xo = _check_ports_x(cfg, fam, n_cols)
+    xs, xi, xo = line_positions(cfg.ports, n_cols, fam)
     L = cfg.ports.sigma_length
     if opts.incidence == "right":  # mirror the lines about the middle of the crystal
         xs, xi, xo = n_cols - xs, n_cols - xi, n_cols - xo
@@ -195,9 +163,7 @@ def hetero(cfg, *, repair: bool = False) -> Layout:
 
 # ====================================================================== T-splitter
 def _t_geometry(cfg, opts: TSplitter):
-    w = _check_w(cfg, "T-splitter")
-    n_rows = int(cfg.waveguide.n_rows)
-    left, right, bottom, top = _pml(cfg)
+    w, _, n_rows, (left, right, bottom, top) = _dims(cfg, "T-splitter")
     xj = int(opts.junction)
     m = math.ceil(0.5 * w + n_rows + max(top, bottom) - 0.5 - 1e-9)
     return w, n_rows, left, right, bottom, top, xj, m

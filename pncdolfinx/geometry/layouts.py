@@ -44,12 +44,17 @@ __all__ = [
     "Rect",
     "Segment",
     "cavity_cell_alone",
+    "cavity_place",
     "drop_filter",
     "guide_ports",
     "homogeneous_strip",
     "layout_from_key",
+    "line_positions",
+    "pml_cells",
     "point_defect",
+    "strip_width",
     "unit_cell",
+    "w1_section",
     "waveguide_supercell",
 ]
 
@@ -539,7 +544,7 @@ def _disc_in_rect(x: float, y: float, r: float, rect: Rect) -> float:
 
 
 # ====================================================================== building blocks
-def _w1_section(x0: float, nx: int, w: float, n_below: int, n_above: int, radius: float):
+def w1_section(x0: float, nx: int, w: float, n_below: int, n_above: int, radius: float):
     """Two half-crystals of ``n_below`` and ``n_above`` rows around a strip |y| <= w/2."""
     below = Block(x0, -0.5 * w - n_below, nx, n_below, radius)
     above = Block(x0, 0.5 * w, nx, n_above, radius)
@@ -564,7 +569,7 @@ def waveguide_supercell(lattice: Lattice, waveguide: Waveguide, *,
     guides do not couple. Without it, top and bottom are traction-free.
     """
     n = int(waveguide.n_rows)
-    below, above, strips = _w1_section(-0.5, 1, waveguide.w, n, n, inclusion_of(lattice))
+    below, above, strips = w1_section(-0.5, 1, waveguide.w, n, n, inclusion_of(lattice))
     box = Rect(-0.5, below.y0, 0.5, above.y0 + n)
     return Layout("waveguide_supercell", box, box, (below, above), strips,
                   periodic=("x", "y") if periodic_y else ("x",))
@@ -608,33 +613,16 @@ def drop_filter(
     cav = cavity or cfg.cavity
     ports = ports or cfg.ports
     pml = pml or cfg.pml
-    n_cols, n_rows, w = int(wg.n_cols), int(wg.n_rows), float(wg.w)
-    if w <= 0:
-        raise GeometryError(f"drop filter: Waveguide.w = {w} must be > 0 (the strip carries "
-                            "the guided wave, the ports and Sigma_out)")
-    if not 0 <= cav.H <= n_rows - 1:
-        raise GeometryError(f"drop filter: Cavity.H = {cav.H} rows is too large for "
-                            f"Waveguide.n_rows = {n_rows}: need 0 <= H <= n_rows - 1")
-    column = n_cols // 2 if cav.column is None else int(cav.column)
-    if not 0 <= column < n_cols:
-        raise GeometryError(f"drop filter: Cavity.column = {column} must lie in [0, {n_cols - 1}]")
-    x_out = n_cols - ports.gamma_out_x
-    for name in ("source_x", "gamma_in_x"):
-        if not 0 < getattr(ports, name) < n_cols:
-            raise GeometryError(f"drop filter: Ports.{name} = {getattr(ports, name)} puts the "
-                                f"line outside the strip of the crystal (0 < x < {n_cols})")
-    if not ports.gamma_in_x < x_out:
-        raise GeometryError(
-            f"drop filter: Gamma_in (x = {ports.gamma_in_x}) must lie left of Gamma_out "
-            f"(x = n_cols - gamma_out_x = {x_out}) in a crystal of {n_cols} columns")
-    if ports.sigma_length > n_cols - ports.gamma_in_x:
-        raise GeometryError(f"drop filter: Ports.sigma_length = {ports.sigma_length} does not "
-                            f"fit right of Gamma_in in {n_cols} columns")
-    left, right, bottom, top = (int(pml.left), int(pml.right), int(pml.bottom), int(pml.top))
-    below, above, strips = _w1_section(-left, left + n_cols + right, w,
+    n_cols, n_rows = int(wg.n_cols), int(wg.n_rows)
+    w = strip_width(wg, "drop filter")
+    column, _ = cavity_place(cav, n_rows, n_cols, "drop filter")
+    _, _, x_out = line_positions(ports, n_cols, "drop filter")
+    left, right, bottom, top = pml_cells(pml)
+    below, above, strips = w1_section(-left, left + n_cols + right, w,
                                        n_rows + bottom, n_rows + top, inclusion_of(lattice))
     # The cavity replaces cell (column, H) of the upper half-crystal (row 0 touches the strip).
-    design = check_connected(cav.pixels, repair=repair)
+    # the reference restores the cell, so its design is not checked
+    design = check_connected(cav.pixels, repair=repair) if with_cavity else cav.pixels
     i, j = column + left, int(cav.H)
     cell = above.cell(i, j)
     above = above.without(i, j)
@@ -652,10 +640,59 @@ def drop_filter(
     return layout if with_cavity else layout.reference("straight_waveguide")
 
 
-def guide_ports(suffix: str = "", normal: tuple[float, float] = (1.0, 0.0)) -> tuple[Port, ...]:
+def guide_ports(normal: tuple[float, float] = (1.0, 0.0)) -> tuple[Port, ...]:
     """The input port on ``gamma_in`` and the output port on ``gamma_out`` + ``sigma_out``."""
-    return (Port("in" + suffix, "gamma_in" + suffix, normal, kind="input"),
-            Port("out" + suffix, "gamma_out" + suffix, normal, region="sigma_out" + suffix))
+    return (Port("in", "gamma_in", normal, kind="input"),
+            Port("out", "gamma_out", normal, region="sigma_out"))
+
+
+def pml_cells(pml) -> tuple[int, int, int, int]:
+    """(left, right, bottom, top) thicknesses of a :class:`~pncdolfinx.params.PML`."""
+    return int(pml.left), int(pml.right), int(pml.bottom), int(pml.top)
+
+
+def strip_width(waveguide: Waveguide, device: str) -> float:
+    """The W1 strip width, which a device with ports needs > 0."""
+    w = float(waveguide.w)
+    if w <= 0:
+        raise GeometryError(f"{device}: Waveguide.w = {w} must be > 0 (the strip carries "
+                            "the guided wave, the ports and Sigma_out)")
+    return w
+
+
+def cavity_place(cav: Cavity, n_rows: int, n_cols: int, device: str,
+                 param: str = "Cavity") -> tuple[int, int]:
+    """(column, H) of a cavity H rows above a strip in a section of ``n_cols`` columns."""
+    if not 0 <= cav.H <= n_rows - 1:
+        raise GeometryError(f"{device}: {param}.H = {cav.H} rows is too large for "
+                            f"Waveguide.n_rows = {n_rows}: need 0 <= H <= n_rows - 1")
+    column = n_cols // 2 if cav.column is None else int(cav.column)
+    if not 0 <= column < n_cols:
+        raise GeometryError(f"{device}: {param}.column = {column} must lie in "
+                            f"[0, {n_cols - 1}]")
+    return column, int(cav.H)
+
+
+def line_positions(ports: Ports, n_cols: float, device: str) -> tuple[float, float, float]:
+    """X of the source, Gamma_in and Gamma_out along a guide of ``n_cols`` cells.
+
+    Counted from the guide's input end; Gamma_out lies ``gamma_out_x`` before the other end
+    and Sigma_out ends there.
+    """
+    x_out = n_cols - ports.gamma_out_x
+    for name in ("source_x", "gamma_in_x"):
+        if not 0 < getattr(ports, name) < n_cols:
+            raise GeometryError(f"{device}: Ports.{name} = {getattr(ports, name)} puts the "
+                                f"line outside the strip of the crystal (0 < x < {n_cols}): "
+                                "it would lie in the PML")
+    if not ports.gamma_in_x < x_out:
+        raise GeometryError(
+            f"{device}: Gamma_in (x = {ports.gamma_in_x}) must lie left of Gamma_out "
+            f"(x = n_cols - gamma_out_x = {x_out}) in a crystal of {n_cols} columns")
+    if ports.sigma_length > n_cols - ports.gamma_in_x:
+        raise GeometryError(f"{device}: Ports.sigma_length = {ports.sigma_length} does not "
+                            f"fit right of Gamma_in in {n_cols} columns")
+    return ports.source_x, ports.gamma_in_x, x_out
 
 
 def cavity_cell_alone(cell: CavityCell, segments: int) -> Layout:

@@ -45,19 +45,28 @@ from pncdolfinx.solvers.lu import mumps_solve as _mumps_solve
 __all__ = ["CondensedEvaluator", "GluedDevice", "design_cell"]
 
 
-def design_cell(layout):
-    """The optimizable design cell of a layout: the cavity named ``cavity``.
+def design_cell(cfg: DeviceConfig) -> str:
+    """Name of the device's design cell: the one cavity whose pixels are ``[cavity]``'s.
 
-    Raises when the layout has none, or when another cavity shares its design (both would
-    change with every candidate: the raising filter with two cavities).
+    A family may hold other cavities with designs of their own (the hetero-structure's
+    right section); they stay fixed. Raises when no cavity, or more than one, takes the
+    ``[cavity]`` design (the raising filter with two cavities): every candidate would
+    change them all.
     """
-    cells = [c for c in layout.cavities if c.name == "cavity"]
-    if not cells:
-        raise ParameterError(f"{layout.name} has no design cell to optimize (no cavity)")
-    if layout.name == "raising_filter" and len(layout.cavities) > 1:
-        raise ParameterError("the raising filter with two cavities has two cells of one design:"
-                             " optimize the one-cavity device (RaisingFilter.cavities = 1)")
-    return cells[0]
+    N = cfg.cavity.N
+    lays = [device_layout(replace(cfg, cavity=replace(cfg.cavity, design=np.full((N, N), v))))
+            for v in (0, 1)]
+    names = [a.name for a, b in zip(lays[0].cavities, lays[1].cavities, strict=True)
+             if not np.array_equal(a.design, b.design)]
+    if not names:
+        raise ParameterError(f"{lays[0].name} has no design cell to optimize (no cavity takes "
+                             "the [cavity] design)")
+    if len(names) > 1:
+        raise ParameterError(f"{lays[0].name} has two cavities or more of the [cavity] design "
+                             f"({', '.join(names)}): every candidate would change them all; "
+                             "optimize a device with one (e.g. RaisingFilter.cavities = 1)")
+    return names[0]
+
 
 _PRECOMPUTE_FORMAT = 1
 
@@ -137,7 +146,8 @@ class CondensedEvaluator(Evaluator):
         empty = replace(self.cfg, cavity=replace(self.cfg.cavity,
                                                  design=np.zeros((self.N, self.N))))
         self.ext_layout = replace(device_layout(empty), boundary_segments=self.n_seg)
-        self.cell = design_cell(self.ext_layout)
+        name = design_cell(self.cfg)
+        self.cell = next(c for c in self.ext_layout.cavities if c.name == name)
         self.ext = harmonic_problem(self.cfg, self.ext_layout, self.polarization,
                                     comm=self.comm, cache=self.mesh_cache)
         coords, self.bs = _scalar_dofs(self.ext.V)
@@ -175,10 +185,10 @@ class CondensedEvaluator(Evaluator):
         return rows, B_E[rows][:, rows], B_out[rows][:, rows], area
 
     def _key(self) -> str:
-        blob = json.dumps({"layout": self.ext_layout.key(), "res": asdict(self.cfg.resolution),
+        blob = json.dumps({"layout": self.ext_layout.geometry_key(), "port": self.port.key(),
+                           "res": asdict(self.cfg.resolution),
                            "mat": asdict(self.cfg.material), "pml": asdict(self.cfg.pml),
-                           "pol": self.polarization, "W": self.W, "format": _PRECOMPUTE_FORMAT,
-                           **({"port": self.port.key()} if self.port.name != "out" else {})},
+                           "pol": self.polarization, "W": self.W, "format": _PRECOMPUTE_FORMAT},
                           sort_keys=True, default=float)
         return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
