@@ -304,9 +304,16 @@ def build_model(layout: Layout, resolution: Resolution) -> dict[str, dict[str, i
         surfaces, _ = occ.cut(surfaces, tools)
     if not surfaces:
         raise MeshingError(f"{layout.name}: nothing solid is left after cutting the holes")
-    if layout.lines:
+    ym = layout.mirror_y
+    segments = [seg for _, seg in layout.lines]
+    if ym is not None:  # mesh the upper half only; its mirror image is the lower half
+        box = layout.box
+        half = occ.addRectangle(box.x0, ym, 0.0, box.x1 - box.x0, box.y1 - ym)
+        surfaces, _ = occ.intersect(surfaces, [(2, half)])
+        segments = [c for c in (_upper_part(seg, ym) for seg in segments) if c is not None]
+    if segments:
         lines = []
-        for _, seg in layout.lines:
+        for seg in segments:
             p0 = occ.addPoint(seg.x0, seg.y0, 0.0)
             p1 = occ.addPoint(seg.x1, seg.y1, 0.0)
             lines.append((1, occ.addLine(p0, p1)))
@@ -317,16 +324,8 @@ def build_model(layout: Layout, resolution: Resolution) -> dict[str, dict[str, i
     cell_groups = _classify_faces(layout, faces)
     face_group = {f: name for name, fs in cell_groups.items() for f in fs}
     facet_groups = _classify_curves(layout, face_group)
-    tags = {"cells": {}, "facets": {}}
-    for k, name in enumerate(layout.cell_group_names()):
-        tags["cells"][name] = k + 1
-        if cell_groups[name]:
-            gmsh.model.addPhysicalGroup(2, cell_groups[name], k + 1, name=name)
-    for k, name in enumerate(layout.facet_group_names()):
-        tags["facets"][name] = FACET_TAG_OFFSET + k + 1
-        if facet_groups[name]:
-            gmsh.model.addPhysicalGroup(1, facet_groups[name], FACET_TAG_OFFSET + k + 1,
-                                        name=name)
+    if ym is None:  # physical groups before meshing, as always (the .msh stays byte-identical)
+        tags = _add_groups(layout, cell_groups, facet_groups)
     _set_periodic(layout)
     if layout.boundary_segments:
         _fix_cavity_boundaries(layout)
@@ -340,7 +339,112 @@ def build_model(layout: Layout, resolution: Resolution) -> dict[str, dict[str, i
     gmsh.model.mesh.generate(2)
     if resolution.geometry_order > 1:
         gmsh.model.mesh.setOrder(resolution.geometry_order)
+    if ym is not None:
+        _mirror_mesh(ym, cell_groups, facet_groups)
+        tags = _add_groups(layout, cell_groups, facet_groups)
     return tags
+
+
+def _add_groups(layout: Layout, cell_groups, facet_groups) -> dict[str, dict[str, int]]:
+    """Physical groups with the layout's stable names and tags."""
+    import gmsh
+
+    tags = {"cells": {}, "facets": {}}
+    for k, name in enumerate(layout.cell_group_names()):
+        tags["cells"][name] = k + 1
+        if cell_groups[name]:
+            gmsh.model.addPhysicalGroup(2, cell_groups[name], k + 1, name=name)
+    for k, name in enumerate(layout.facet_group_names()):
+        tags["facets"][name] = FACET_TAG_OFFSET + k + 1
+        if facet_groups[name]:
+            gmsh.model.addPhysicalGroup(1, facet_groups[name], FACET_TAG_OFFSET + k + 1,
+                                        name=name)
+    return tags
+
+
+def _upper_part(seg, ym: float):
+    """The part of a segment with y >= ym (``None`` if it has none of positive length)."""
+    from pncdolfinx.geometry.layouts import Segment
+
+    (xa, ya), (xb, yb) = sorted([(seg.x0, seg.y0), (seg.x1, seg.y1)], key=lambda p: p[1])
+    if yb <= ym + _TOL:
+        return None
+    if ya < ym:
+        xa = xa + (xb - xa) * (ym - ya) / (yb - ya)
+        ya = ym
+    return Segment(xa, ya, xb, yb)
+
+
+#: Vertex order of a triangle's mirror image with the orientation kept (3 and 6 nodes).
+_FLIP = {2: [0, 2, 1], 9: [0, 2, 1, 5, 4, 3]}
+
+
+def _mirror_mesh(ym: float, cell_groups: dict, facet_groups: dict) -> None:
+    """Add the mirror image about y = ym of the meshed upper half, node for node.
+
+    Every entity off the mirror line gets a discrete twin with mirrored nodes and elements
+    (triangles reordered to keep their orientation); nodes on the line are shared. The twins
+    join the groups of the mirrored names (``pml_top`` -> ``pml_bottom``, ...), so the whole
+    mesh is exactly symmetric, whatever the unstructured mesher did in the half.
+    """
+    import gmsh
+
+    from pncdolfinx.geometry.layouts import mirrored_name
+
+    mesh = gmsh.model.mesh
+    free = [(0, t) for _, t in gmsh.model.getEntities(0)
+            if not len(gmsh.model.getAdjacencies(0, t)[0])]
+    if free:  # the size fields' points: their nodes are in no element, and would leave gaps
+        mesh.clear(free)
+    on_line, shared = set(), set()
+    for dim in (0, 1):
+        for _, t in gmsh.model.getEntities(dim):
+            _, y0, _, y1 = _bbox(dim, t)
+            if abs(y0 - ym) < _TOL and abs(y1 - ym) < _TOL:
+                on_line.add((dim, t))
+                shared.update(mesh.getNodes(dim, t, includeBoundary=True)[0].tolist())
+    node_off = int(mesh.getMaxNodeTag())
+    elem_off = int(mesh.getMaxElementTag())
+    shared_arr = np.array(sorted(shared), dtype=np.int64)
+
+    def new_tags(nodes):
+        nodes = np.asarray(nodes, dtype=np.int64)
+        return np.where(np.isin(nodes, shared_arr), nodes, nodes + node_off)
+
+    twin = {}
+    for dim in (0, 1, 2):
+        for _, t in gmsh.model.getEntities(dim):
+            if (dim, t) in on_line or (dim, t) in free:
+                continue  # on the line (shared), or a free point of a size field
+            new = gmsh.model.addDiscreteEntity(dim)
+            twin[(dim, t)] = new
+            ntags, coords, _ = mesh.getNodes(dim, t, includeBoundary=False)
+            xyz = np.asarray(coords).reshape(-1, 3).copy()
+            xyz[:, 1] = 2.0 * ym - xyz[:, 1]
+            keep = ~np.isin(np.asarray(ntags, dtype=np.int64), shared_arr)
+            if keep.any():
+                mesh.addNodes(dim, new, (np.asarray(ntags)[keep] + node_off).tolist(),
+                              xyz[keep].ravel().tolist())
+            types, etags, enodes = mesh.getElements(dim, t)
+            for et, el, nd in zip(types, etags, enodes, strict=True):
+                n = mesh.getElementProperties(et)[3]
+                conn = new_tags(nd).reshape(-1, n)
+                if et in _FLIP:
+                    conn = conn[:, _FLIP[et]]
+                elif dim == 2:
+                    raise MeshingError(f"mirror meshing: element type {et} is not supported")
+                mesh.addElements(dim, new, [et], [(np.asarray(el) + elem_off).tolist()],
+                                 [conn.ravel().tolist()])
+    mesh.renumberNodes()  # the shared nodes leave gaps in the tags: DOLFINx wants 1..n
+    mesh.renumberElements()
+    for groups, dim in ((cell_groups, 2), (facet_groups, 1)):
+        images = {name: [twin[(dim, e)] for e in ents if (dim, e) in twin]
+                  for name, ents in groups.items()}
+        for name, ents in images.items():
+            target = mirrored_name(name)
+            if target not in groups:
+                raise MeshingError(f"mirror meshing: group {name} has no mirror group {target}")
+            groups[target] = groups[target] + ents
 
 
 @contextlib.contextmanager

@@ -128,17 +128,53 @@ def test_raising_filter_without_cavities_keeps_the_power_in_its_guide(mesh_cache
     assert abs(p_drop) < 1e-3 * p_in and abs(p_back) < 1e-3 * p_in
 
 
-def test_t_splitter_branches_are_mirror_images(mesh_cache):
-    """Up and down carry the same power, to the mirror asymmetry of the unstructured mesh."""
+T_SPLIT_SCRIPT = """
+import dataclasses, json, sys
+sys.path.insert(0, "tests")
+from mpi4py import MPI
+from test_devices import problem, small
+from pncdolfinx.params import omega_hat_from_W
+out = {}
+for cavity in (True, False):
     cfg = small("t_splitter")
-    hp = problem(cfg, "sh", mesh_cache)
+    cfg = dataclasses.replace(cfg, options=dataclasses.replace(cfg.options, cavity=cavity))
+    hp = problem(cfg, "sh", sys.argv[1])
     om = float(omega_hat_from_W(0.63))
     u = hp.solve(om)
-    up = hp.line_flux(u, om, "gamma_up", (0.0, 1.0))
-    down = hp.line_flux(u, om, "gamma_down", (0.0, -1.0))
-    p_in = hp.line_flux(u, om, "gamma_in")
-    assert up > 0.1 * p_in
-    assert abs(up - down) < 1e-3 * up
+    out[str(cavity)] = [hp.line_flux(u, om, "gamma_in"),
+                        hp.line_flux(u, om, "gamma_up", (0.0, 1.0)),
+                        hp.line_flux(u, om, "gamma_down", (0.0, -1.0))]
+if MPI.COMM_WORLD.rank == 0:
+    print(json.dumps(out))
+"""
+
+
+@pytest.mark.mpi
+def test_t_splitter_splits_equally_on_one_and_two_ranks(tmp_path):
+    """The device is meshed as two mirror halves, so up and down are images node for node."""
+    from conftest import run_mpi
+
+    for n in (1, 2):
+        res = run_mpi(T_SPLIT_SCRIPT, n=n, args=(str(tmp_path),))
+        for cavity, (_, up, down) in res.items():
+            assert up > 0, cavity
+            assert abs(up - down) < 1e-6 * up, (n, cavity, up, down)
+        assert res["True"][1] > 0.1 * res["True"][0]  # the filled junction cell transmits
+
+
+def test_t_splitter_with_an_asymmetric_cavity_is_meshed_whole():
+    cfg = small("t_splitter")
+    d = np.ones((6, 6), dtype=np.int8)
+    d[0, 2:4] = 0  # a notch in the bottom row only: not mirror symmetric about y = 0
+    assert device_layout(cfg).mirror_y == 0.0
+    assert device_layout(dataclasses.replace(cfg, cavity=Cavity(N=6, H=1, design=d))
+                         ).mirror_y is None
+
+
+def test_mirror_meshing_refuses_an_asymmetric_layout():
+    lay = device_layout(small("drop_filter"))  # the cavity sits above the guide only
+    with pytest.raises(GeometryError, match="not mirror symmetric"):
+        dataclasses.replace(lay, mirror_y=0.0)
 
 
 def test_hetero_incidence_from_the_right_mirrors_the_ports():

@@ -12,6 +12,8 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
+import numpy as np
+
 from pncdolfinx.geometry.design import check_connected
 from pncdolfinx.geometry.inclusions import inclusion_of
 from pncdolfinx.geometry.layouts import (
@@ -225,8 +227,12 @@ def t_splitter(cfg, *, repair: bool = False) -> Layout:
              Port("up", "gamma_up", (0.0, 1.0), region="sigma_up"),
              Port("down", "gamma_down", (0.0, -1.0), region="sigma_down"))
     interior = Rect(0.0, -y1, xj + w + n_right, y1)
+    # mirror symmetric about the input axis: meshed as two mirror halves, so the branches are
+    # images node for node (a cavity design without that symmetry is meshed whole)
+    symmetric = all(np.array_equal(c.design, c.design[::-1]) for c in cavities)
     return Layout("t_splitter", box, interior, (lb, lt, rb), strips, cavities=cavities,
-                  monitors=monitors, lines=lines, ports=ports, objective="up")
+                  monitors=monitors, lines=lines, ports=ports, objective="up",
+                  mirror_y=0.0 if symmetric else None)
 
 
 def t_splitter_incident(cfg) -> Layout:

@@ -50,6 +50,7 @@ __all__ = [
     "homogeneous_strip",
     "layout_from_key",
     "line_positions",
+    "mirrored_name",
     "pml_cells",
     "point_defect",
     "strip_width",
@@ -285,6 +286,7 @@ class Layout:
     boundary_segments: int = 0
     ports: tuple[Port, ...] = ()
     objective: str = ""
+    mirror_y: float | None = None
 
     def __post_init__(self):
         self.validate()
@@ -469,6 +471,8 @@ class Layout:
         for axis in self.periodic:
             if axis not in ("x", "y"):
                 raise GeometryError(f"{self.name}: periodic axis {axis!r} must be 'x' or 'y'")
+        if self.mirror_y is not None:
+            self._check_mirror()
         names = dict(self.lines)
         regions = {n for n, _ in self.monitors}
         for p in self.ports:
@@ -476,6 +480,43 @@ class Layout:
                 raise GeometryError(f"{self.name}: port {p.name} names no line {p.line!r}")
             if p.region is not None and p.region not in regions:
                 raise GeometryError(f"{self.name}: port {p.name} names no monitor {p.region!r}")
+
+    def _check_mirror(self) -> None:
+        """A layout meshed as two mirror halves must be its own mirror image."""
+        ym = self.mirror_y
+
+        def image(r: Rect) -> tuple:
+            return tuple(round(v, 9) for v in (r.x0, 2 * ym - r.y1, r.x1, 2 * ym - r.y0))
+
+        def rounded(r: Rect) -> tuple:
+            return tuple(round(v, 9) for v in r.as_tuple())
+
+        if image(self.box) != rounded(self.box) or image(self.interior) != rounded(
+                self.interior):
+            raise GeometryError(f"{self.name}: box and crystal must be symmetric about "
+                                f"y = {ym} to be meshed as mirror halves")
+        pts = {(round(x, 9), round(y, 9), repr(inc.key())) for x, y, inc in self.inclusions()}
+        if pts != {(x, round(2 * ym - y, 9), k) for x, y, k in pts}:
+            raise GeometryError(f"{self.name}: the inclusions are not mirror symmetric about "
+                                f"y = {ym}")
+        named = {(n, rounded(r)) for n, r in list(self.monitors)
+                 + [(c.name, c.rect) for c in self.cavities]}
+        if named != {(mirrored_name(n), image(r)) for n, r in list(self.monitors)
+                     + [(c.name, c.rect) for c in self.cavities]}:
+            raise GeometryError(f"{self.name}: monitors and cavities are not mirror symmetric "
+                                f"about y = {ym}")
+        for c in self.cavities:
+            if c.rect.y0 < ym < c.rect.y1 and not np.array_equal(c.design, c.design[::-1]):
+                raise GeometryError(f"{self.name}: {c.name} crosses the mirror line y = {ym} "
+                                    "with a design that is not mirror symmetric")
+        segs = {(n, tuple(round(v, 9) for v in s.as_tuple())) for n, s in self.lines}
+        for n, sg in self.lines:
+            a = (round(sg.x0, 9), round(2 * ym - sg.y0, 9), round(sg.x1, 9),
+                 round(2 * ym - sg.y1, 9))
+            b = (a[2], a[3], a[0], a[1])
+            if (mirrored_name(n), a) not in segs and (mirrored_name(n), b) not in segs:
+                raise GeometryError(f"{self.name}: line {n} has no mirror image about "
+                                    f"y = {ym}")
 
     def key(self) -> dict:
         """Canonical, JSON-serialisable description (for content hashes)."""
@@ -493,6 +534,7 @@ class Layout:
             "boundary_segments": self.boundary_segments,
             **({"ports": [p.key() for p in self.ports], "objective": self.objective}
                if self.ports else {}),
+            **({"mirror_y": self.mirror_y} if self.mirror_y is not None else {}),
         }
 
     def geometry_key(self) -> dict:
@@ -522,7 +564,22 @@ def layout_from_key(key: dict) -> Layout:
         int(key.get("boundary_segments", 0)),
         tuple(Port(n, ln, tuple(nv), reg, kind) for n, ln, nv, reg, kind in key.get("ports", [])),
         key.get("objective", ""),
+        key.get("mirror_y"),
     )
+
+
+_MIRRORED_WORDS = (("top", "bottom"), ("up", "down"))
+
+
+def mirrored_name(name: str) -> str:
+    """The group name of the mirror image (about a horizontal line) of group ``name``.
+
+    ``top`` and ``bottom``, ``up`` and ``down`` swap (``pml_top`` <-> ``pml_bottom``,
+    ``gamma_up`` <-> ``gamma_down``); every other name is its own image.
+    """
+    parts = name.split("_")
+    swap = {a: b for pair in _MIRRORED_WORDS for a, b in (pair, pair[::-1])}
+    return "_".join(swap.get(p, p) for p in parts)
 
 
 def _disc_in_rect(x: float, y: float, r: float, rect: Rect) -> float:
