@@ -154,14 +154,7 @@ def cmd_spectrum(args) -> int:
         from pncdolfinx.params import omega_hat_from_W
         from pncdolfinx.resonance import save_field
 
-        dips = [r for r in spec.resonances if r.kind == "dip"]
-        peaks = [r for r in spec.resonances if r.kind == "peak"]
-        if dips:  # the deepest drop, else the highest raise, else the middle of the range
-            W = min(dips, key=lambda r: r.T0).W0
-        elif peaks:
-            W = max(peaks, key=lambda r: r.T0).W0
-        else:
-            W = 0.5 * (sweep.W_min + sweep.W_max)
+        W = spec.headline_W()
         u = model.device.solve(float(omega_hat_from_W(W)))
         save_field(u, model.mesh.layout, out, "field", comm=comm,
                    title=f"{sweep.polarization} |u| at W = {W:.7f}")
@@ -250,12 +243,12 @@ def cmd_plot(args) -> int:
 def cmd_optimize(args) -> int:
     """GA topology optimization of the cavity (MPI-parallel, resumable)."""
     import dataclasses
-    import hashlib
 
     import numpy as np
 
     from pncdolfinx.config import load_config, load_study
-    from pncdolfinx.optimize.run import run_optimization
+    from pncdolfinx.optimize.final import final_spectra
+    from pncdolfinx.optimize.run import evaluator_factory, run_key, run_optimization
 
     comm = _comm()
     cfg = load_config(args.config)
@@ -265,28 +258,15 @@ def cmd_optimize(args) -> int:
     if args.evaluator is not None:
         opt = dataclasses.replace(opt, evaluator=args.evaluator)
     out = _outdir(args, comm)
-    key_blob = json.dumps({"cfg": {k: str(v) for k, v in dataclasses.asdict(
-        dataclasses.replace(cfg, cavity=dataclasses.replace(cfg.cavity, design=None))).items()},
-        "opt": dataclasses.asdict(opt)}, sort_keys=True, default=str)
-    key = hashlib.sha256(key_blob.encode()).hexdigest()[:16]
     _say(comm, f"optimizing the {cfg.device} cavity with the {opt.evaluator} evaluator "
                f"({opt.polarization}, W = {opt.W}, "
                f"{opt.N}x{opt.N} for {opt.generations} generations"
                + (f", then {2 * opt.N}x{2 * opt.N} for {opt.refine_generations}"
                   if opt.refine_generations else "") + f") on {comm.size} rank(s)")
-
-    def factory(cfg_, opt_, group, N):
-        from pncdolfinx.optimize.condensed import CondensedEvaluator
-        from pncdolfinx.optimize.evaluate import FullEvaluator
-
-        c = dataclasses.replace(cfg_, cavity=dataclasses.replace(cfg_.cavity, N=N, design=None))
-        cls = CondensedEvaluator if opt_.evaluator == "condensed" else FullEvaluator
-        return cls(c, opt_.polarization, opt_.W, comm=group, cache=args.cache,
-                   e_star=opt_.e_star, port=opt_.port, goal=opt_.goal)
-
-    result = run_optimization(cfg, opt, comm=comm, outdir=out, evaluator_factory=factory,
-                              resume=args.resume, config_key=key,
-                              progress=lambda m: _say(comm, "  " + m))
+    say = lambda msg: _say(comm, "  " + msg)  # noqa: E731
+    result = run_optimization(cfg, opt, comm=comm, outdir=out,
+                              evaluator_factory=evaluator_factory(args.cache),
+                              resume=args.resume, config_key=run_key(cfg, opt), progress=say)
     if comm.rank == 0:
         from pncdolfinx import viz
 
@@ -298,97 +278,9 @@ def cmd_optimize(args) -> int:
         (out / "result.json").write_text(json.dumps(result.to_dict(), indent=1))
     _say(comm, f"  wrote {out}/best_design.npz/.png, history.json/.png, result.json")
     if not args.no_spectrum:
-        _optimized_spectrum(args, cfg, opt, result.best_design, comm, out)
+        final_spectra(cfg, opt, result.best_design, comm=comm, outdir=out, cache=args.cache,
+                      progress=say)
     return 0
-
-
-def _idle_barrier(comm, poll: float = 0.05) -> None:
-    """A barrier that sleeps while it waits (MPICH's blocking barrier busy-polls a core)."""
-    import time
-
-    req = comm.Ibarrier()
-    while not req.Test():
-        time.sleep(poll)
-
-
-def _optimized_spectrum(args, cfg, opt, design, comm, out: Path) -> None:
-    """Spectrum, resonances, Q and field of an optimized cavity around the target.
-
-    With the condensed evaluator the design is swept on the optimizer's own mesh (exterior
-    glued to the cavity mesh, :class:`~pncdolfinx.optimize.condensed.GluedDevice`, serial on
-    rank 0): ``spectrum.json/png``, ``field.*``. A resonance of Q ~ 1e5 moves by more than
-    its width when the device is remeshed, so the remeshed full model's spectrum, which
-    every evaluator also gets (all ranks), is the mesh-sensitivity check
-    (``remeshed/spectrum.json/png``) rather than the result.
-    """
-    import dataclasses
-
-    import numpy as np
-    from mpi4py import MPI
-
-    from pncdolfinx.optimize.evaluate import with_design
-    from pncdolfinx.params import Sweep, omega_hat_from_W
-    from pncdolfinx.resonance import save_field
-    from pncdolfinx.spectrum import DeviceModel, compute_spectrum
-    from pncdolfinx.viz import plot_spectrum
-
-    best_cfg = with_design(cfg, design)
-    W = opt.W
-    sweep = Sweep(polarization=opt.polarization, W_min=W * 0.997, W_max=W * 1.003,
-                  n_points=13, max_solves=60)
-    # a ladder of offsets around the target: the optimized resonance sits near it and may be
-    # 1e-5 W wide, far narrower than the uniform step
-    ladder = W * (1 + np.outer([-1, 1], [1e-6, 3e-6, 1e-5, 3e-5, 1e-4, 3e-4]).ravel())
-    ladder = np.append(ladder, W)
-
-    def report(spec, where: str) -> None:
-        for r, est in zip(spec.resonances, spec.q_estimates, strict=True):
-            q_fit = {k: est[k]["Q"] for k in ("fano", "rational", "eigen")
-                     if "Q" in est.get(k, {})}
-            _say(comm, f"  [{where}] {r.kind} at W0 = {r.W0:.7f} (target {W}): efficiency "
-                       f"{100 * r.efficiency:.1f}%, Q (FWHM) {r.Q:.4g}, "
-                       + ", ".join(f"Q ({k}) {q:.4g}" for k, q in q_fit.items()))
-
-    def say(m):
-        _say(comm, "  " + m)
-
-    if opt.evaluator == "condensed":
-        from pncdolfinx.optimize.condensed import CondensedEvaluator
-
-        if comm.rank == 0:
-            c = dataclasses.replace(cfg, cavity=dataclasses.replace(
-                cfg.cavity, N=design.shape[0], design=None))
-            ev = CondensedEvaluator(c, opt.polarization, W, comm=MPI.COMM_SELF,
-                                    cache=args.cache, e_star=opt.e_star, port=opt.port,
-                                    goal=opt.goal)
-            glued = ev.glued_device(design)
-            say(f"spectrum on the optimizer's mesh ({glued.dofs} dofs, serial)")
-            spec = compute_spectrum(best_cfg, dataclasses.replace(sweep, eigen=False),
-                                    comm=MPI.COMM_SELF, model=glued, outdir=out,
-                                    progress=say, extra_W=ladder)
-            spec.save(out / "spectrum.json")
-            plot_spectrum(spec.to_dict(), out / "spectrum.png",
-                          title="optimized cavity (optimizer's mesh)")
-            glued.evaluate(W)
-            save_field(glued.last_field, ev.ext.dm.layout, out, "field", comm=MPI.COMM_SELF,
-                       title=f"{opt.polarization} |u| at the target W = {W}")
-            report(spec, "optimizer's mesh")
-        _idle_barrier(comm)  # the other ranks wait without spinning a core
-        out = out / "remeshed"
-        if comm.rank == 0:
-            out.mkdir(exist_ok=True)
-        comm.barrier()
-    model = DeviceModel(best_cfg, opt.polarization, comm=comm, cache=args.cache)
-    say(f"spectrum of the remeshed device ({model.dofs} dofs)")
-    spec = compute_spectrum(best_cfg, sweep, comm=comm, model=model, outdir=out,
-                            progress=say, extra_W=ladder)
-    if comm.rank == 0:
-        spec.save(out / "spectrum.json")
-        plot_spectrum(spec.to_dict(), out / "spectrum.png", title="optimized cavity, remeshed")
-    u = model.device.solve(float(omega_hat_from_W(W)))
-    save_field(u, model.mesh.layout, out, "field", comm=comm,
-               title=f"{opt.polarization} |u| at the target W = {W}")
-    report(spec, "remeshed" if opt.evaluator == "condensed" else "device")
 
 
 def _write_xdmf(dm, path: Path) -> None:

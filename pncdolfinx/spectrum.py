@@ -209,6 +209,7 @@ class Spectrum:
     seconds_per_frequency: float = 0.0
     intensity: np.ndarray | None = None
     q_estimates: list[dict] = field(default_factory=list)
+    R: np.ndarray | None = None
 
     def to_dict(self) -> dict:
         """JSON-ready dict (the layout of ``spectrum.json``)."""
@@ -219,9 +220,25 @@ class Spectrum:
                                      else None),
                 "q_estimates": self.q_estimates,
                 "seconds_per_frequency": self.seconds_per_frequency,
+                "R": self.R.tolist() if self.R is not None else None,
                 "definitions": {"T": "Phi_out(device) / Phi_out(reference lattice cell)",
+                                "R": "1 - Phi_in(device) / Phi_in(reference): the power "
+                                     "reflected back through the input port",
                                 "ratio": "Phi_out / Phi_in (the paper's in-run ratio)",
                                 "E": "area average of <P_x> over Sigma_out (Eq. 5)"}}
+
+    def headline_W(self) -> float:
+        """The frequency worth picturing: the deepest dip, else the highest peak.
+
+        Without resonances, the middle of the sampled range.
+        """
+        dips = [r for r in self.resonances if r.kind == "dip"]
+        peaks = [r for r in self.resonances if r.kind == "peak"]
+        if dips:
+            return float(min(dips, key=lambda r: r.T0).W0)
+        if peaks:
+            return float(max(peaks, key=lambda r: r.T0).W0)
+        return float(0.5 * (self.W.min() + self.W.max()))
 
     def save(self, path: str | Path) -> Path:
         """Write ``spectrum.json``."""
@@ -240,12 +257,17 @@ def _assemble(points: list[dict], polarization: str, sweep: Sweep, dofs: int,
     T = np.array([p["phi_out"] / p["phi_out_ref"] if p.get("phi_out_ref") else np.nan
                   for p in pts])
     E = np.array([p["E"] for p in pts])
+    # the net flux through Gamma_in is incident minus reflected power (forward and backward
+    # guided modes carry power independently), and the reference reflects nothing
+    R = np.array([1.0 - p["phi_in"] / p["phi_in_ref"] if p.get("phi_in_ref") else np.nan
+                  for p in pts])
     curve = T if np.isfinite(T).all() else ratio
     res = find_resonances(W, curve, prominence=sweep.prominence)
     intensity = None
     if pts and "cavity_energy" in pts[0]:
         intensity = np.array([p["cavity_energy"] for p in pts])
-    spec = Spectrum(polarization, W, T, ratio, E, pts, res, dofs, seconds, intensity)
+    spec = Spectrum(polarization, W, T, ratio, E, pts, res, dofs, seconds, intensity,
+                    R=R if np.isfinite(R).any() else None)
     if estimates:  # Fano and rational fits: only for the spectrum that is returned
         spec.q_estimates = [_spectral_estimates(spec, r, curve) for r in res]
     return spec

@@ -251,7 +251,8 @@ def plot_bands(data: dict, out: str | Path, *, title: str = "") -> Path:
 def plot_spectrum(data: dict, out: str | Path, *, title: str = "") -> Path:
     """Transmission spectrum in the style of the paper's Fig. 3, from ``spectrum.json``.
 
-    T(W) (solid) and the paper's ratio Phi_out/Phi_in (dashed), every resonance marked and
+    T(W) (solid), the paper's ratio Phi_out/Phi_in (dashed) and the reflection R (dotted,
+    when saved), every resonance marked and
     annotated with W0, Q and its drop/raising efficiency; a zoom panel on the sharpest one.
     """
     plt = _pyplot()
@@ -264,6 +265,9 @@ def plot_spectrum(data: dict, out: str | Path, *, title: str = "") -> Path:
     if np.isfinite(T).any():
         ax.plot(W, T, "-", color="k", lw=1.2, label="T = Φout / Φout(reference)")
     ax.plot(W, ratio, "--", color="#1f77b4", lw=1.0, label="Φout / Φin")
+    if data.get("R") is not None:
+        R = np.asarray(data["R"], dtype=float)
+        ax.plot(W, R, ":", color="#2ca02c", lw=1.0, label="R = 1 − Φin / Φin(reference)")
     ax.plot(W, T if np.isfinite(T).any() else ratio, ".", color="k", ms=3)
     for r in res:
         kind = "drop" if r["kind"] == "dip" else "raise"

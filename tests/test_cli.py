@@ -70,3 +70,55 @@ def test_import_is_cheap():
             "if m in sys.modules]; print(bad); sys.exit(bool(bad))")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+FAMILY_TOML = """
+device = "{device}"
+{table}
+[waveguide]
+n_rows = 3
+n_cols = 9
+[cavity]
+N = 2
+H = 1
+design = "solid"
+[ports]
+sigma_length = 2.0
+gamma_out_x = 2.5
+[pml]
+left = 3
+right = 3
+bottom = 1
+top = 1
+[resolution]
+h_bulk = 0.15
+[mode]
+W_target = 0.596
+nev = 4
+"""
+FAMILY_TABLES = {
+    "raising_filter": "[raising_filter]\nD = 1",
+    "hetero": "[hetero]\n[hetero.lattice]\ninclusion = 'resonant'\ncore_r_over_a = 0.3\n"
+              "bridge_width = 0.06\n[hetero.cavity]\nN = 2\nH = 1\ndesign = 'solid'",
+}
+
+
+@pytest.mark.parametrize("device", ["hetero", pytest.param("raising_filter",
+                                                           marks=pytest.mark.slow)])
+def test_pnc_mode_and_plot_on_a_family(device, tmp_path, mesh_cache):
+    """The filled cell's mode, found in a family's device; pictures regenerated from files."""
+    cfg = tmp_path / f"{device}.toml"
+    cfg.write_text(FAMILY_TOML.format(device=device, table=FAMILY_TABLES[device]))
+    out = tmp_path / "out"
+    assert main(["mode", str(cfg), "-o", str(out), "--cache", str(mesh_cache)]) == 0
+    best = json.loads((out / "mode.json").read_text())["best"]
+    # the filled cell one row from the circular-hole guide: its drop-filter mode is at
+    # W = 0.5958 (Q ~ 1e3); the second guide (raising) or the second cavity (hetero) move it
+    # by less than 0.5% and keep a third of the energy in the cavity
+    assert best["W_real"] == pytest.approx(0.5958, rel=5e-3)
+    assert best["Q"] > 300 and best["fraction"] > 0.2
+    chars = json.loads((out / "mode.json").read_text())["symmetry_characters"]
+    assert abs(chars["mirror_x"]) > 0.99  # the cell's monopole: even about its own axis
+    (out / "mode_field.png").unlink()
+    assert main(["plot", str(out)]) == 0
+    assert (out / "mode_field.png").stat().st_size > 10_000

@@ -251,3 +251,55 @@ def test_two_cavity_raising_filter_has_no_single_design_cell(mesh_cache):
 
     with pytest.raises(ParameterError, match="two cavities"):
         design_cell(small("raising_filter_2"))
+
+
+def test_input_reflection_agrees_with_the_reflected_wave(mesh_cache):
+    """R = 1 - Phi_in / Phi_in(ref) against |u - u_ref|^2 / |u_ref|^2 before the cavity.
+
+    Between the source and the cavity, u - u_ref is the reflected wave alone; at the cell's
+    mirror planes on the strip's centre line the forward and backward Bloch functions have
+    equal magnitude, so the ratio is the power reflection, point by point.
+    """
+    from pncdolfinx.solvers.modes import complex_modes
+    from pncdolfinx.solvers.sampling import sample
+    from pncdolfinx.spectrum import DeviceModel
+
+    cfg = small("drop_filter", waveguide=Waveguide(n_rows=5, n_cols=15),
+                cavity=Cavity(N=2, H=1, design=np.ones((2, 2))), pml=PML_SMALL)
+    model = DeviceModel(cfg, "sh", cache=mesh_cache)
+    mode = complex_modes(model.device, 0.596, nev=2)[0]
+    fwhm = mode.W.real / mode.Q
+    x = np.concatenate([np.arange(2, 6), np.arange(2, 6) + 0.5])  # source x = 1, cavity 7
+    pts = np.column_stack([x, 0 * x])
+    Rs = []
+    for W in (mode.W.real, mode.W.real + 0.7 * fwhm, mode.W.real - 3 * fwhm):
+        p = model.evaluate(W)
+        R = 1 - p["phi_in"] / p["phi_in_ref"]
+        u = sample(model.last_field, pts)[0][:, 0]
+        u_ref = sample(model.last_reference_field, pts)[0][:, 0]
+        R_wave = np.abs(u - u_ref) ** 2 / np.abs(u_ref) ** 2
+        # 3% : the two models are meshed apart (h = 0.15 a), which shifts T and R alike
+        assert R == pytest.approx(np.mean(R_wave), abs=0.03), (W, R, R_wave)
+        T = p["phi_out"] / p["phi_out_ref"]
+        assert R + T == pytest.approx(1.0, abs=0.005)  # lossless: nothing leaves the gap
+        Rs.append(R)
+    assert Rs[0] > 0.95 and 0.2 < Rs[1] < 0.5 and Rs[2] < 0.1  # a Lorentzian drop
+
+
+@pytest.mark.parametrize("name, size, sigma", [
+    ("fig04_model_19x12.7", (19.0, 12.7), 3.0), ("fig04_model_23x16.7", (23.0, 16.7), 3.0),
+    ("fig05_sigma_2a", (21.0, 14.7), 2.0), ("fig05_sigma_4a", (21.0, 14.7), 4.0)])
+def test_paper_model_sizes_and_sigma_lengths(name, size, sigma):
+    """The drop-filter variants of the paper's Figs. 4 and 5 describe what they say."""
+    from pathlib import Path
+
+    from pncdolfinx.config import load_config
+
+    cfg = load_config(Path(__file__).parents[1] / "examples/paper" / f"{name}.toml")
+    lay = device_layout(cfg)
+    box = lay.interior
+    assert (box.x1 - box.x0, box.y1 - box.y0) == pytest.approx(size)
+    region = dict(lay.monitors)[lay.output_port.region]
+    assert region.x1 - region.x0 == pytest.approx(sigma)
+    assert region.x1 == pytest.approx(box.x1)  # Sigma_out ends at the crystal's right edge
+    assert cfg.cavity.design.shape == (60, 60) and 0 < cfg.cavity.design.mean() < 1

@@ -36,7 +36,8 @@ from pncdolfinx.validation import check as _check
 
 _finite = is_finite
 
-__all__ = ["Optimization", "OptimizationResult", "run_optimization"]
+__all__ = ["Optimization", "OptimizationResult", "evaluator_factory", "run_key",
+           "run_optimization"]
 
 
 @dataclass(frozen=True)
@@ -136,6 +137,40 @@ class OptimizationResult:
         """JSON-ready summary."""
         return {"best_fitness": self.best_fitness, "evaluations": self.evaluations,
                 "N": int(self.best_design.shape[0]), "history": self.history}
+
+
+def run_key(cfg, opt: Optimization) -> str:
+    """Key of an optimization run: the device (without its design) and the settings.
+
+    A checkpoint written under another key is refused by ``--resume``.
+    """
+    import dataclasses
+    import hashlib
+
+    blank = dataclasses.replace(cfg, cavity=dataclasses.replace(cfg.cavity, design=None))
+    blob = json.dumps({"cfg": {k: str(v) for k, v in dataclasses.asdict(blank).items()},
+                       "opt": asdict(opt)}, sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def evaluator_factory(cache=None):
+    """The ``evaluator_factory`` of :func:`run_optimization` that ``pnc optimize`` uses.
+
+    It builds the evaluator that ``opt.evaluator`` names for the design cell at N x N.
+    """
+
+    def factory(cfg, opt: Optimization, group, N: int):
+        import dataclasses
+
+        from pncdolfinx.optimize.condensed import CondensedEvaluator
+        from pncdolfinx.optimize.evaluate import FullEvaluator
+
+        c = dataclasses.replace(cfg, cavity=dataclasses.replace(cfg.cavity, N=N, design=None))
+        cls = CondensedEvaluator if opt.evaluator == "condensed" else FullEvaluator
+        return cls(c, opt.polarization, opt.W, comm=group, cache=cache, e_star=opt.e_star,
+                   port=opt.port, goal=opt.goal)
+
+    return factory
 
 
 def _write_history(out: Path, stage: int, N: int, history, timing, previous) -> None:
