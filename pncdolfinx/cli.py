@@ -329,8 +329,8 @@ def _parser() -> argparse.ArgumentParser:
     op.add_argument("--cache", help="mesh cache folder")
     op.add_argument("--resume", action="store_true", help="continue from the checkpoint")
     op.add_argument("--generations", type=int, help="override [optimize] generations")
-    op.add_argument("--evaluator", choices=("condensed", "full"),
-                    help="override [optimize] evaluator (default condensed)")
+    op.add_argument("--evaluator", choices=("pixel", "condensed", "full"),
+                    help="override [optimize] evaluator (default pixel)")
     op.add_argument("--no-spectrum", action="store_true",
                     help="skip the spectrum and field of the final design")
     op.set_defaults(func=cmd_optimize)

@@ -110,11 +110,28 @@ def _draw_layout_overlay(ax, layout: Layout) -> None:
                 color=_LINE_COLOURS.get(name, "k"), label=name)
 
 
+def _mesh_legend_entries(groups, ax):
+    """Legend handles of :func:`plot_mesh`: one patch per group colour, then the lines.
+
+    Groups drawn in the same colour (``pml_left`` and ``pml_right``, the Sigma regions,
+    ...) share one entry, so the legend stays short.
+    """
+    from matplotlib.patches import Patch
+
+    by_colour: dict[str, list[str]] = {}
+    for name in groups:
+        by_colour.setdefault(_GROUP_COLOURS.get(name, "#c7b3e6"), []).append(name)
+    handles = [Patch(facecolor=c, edgecolor="#9a9a9a", lw=0.4, label=", ".join(names))
+               for c, names in by_colour.items()]
+    lines, labels = ax.get_legend_handles_labels()
+    return handles + lines, [h.get_label() for h in handles] + labels
+
+
 def plot_mesh(path: str | Path, layout: Layout, out: str | Path, *, title: str = "") -> Path:
     """Picture of a device mesh: physical groups coloured, ports and cavity outlined.
 
     Two panels: the whole model, and a zoom on the first cavity (or the model centre) with
-    the element edges drawn.
+    the element edges drawn. The legend sits below both panels.
 
     Args:
         path: the ``.msh`` file.
@@ -127,7 +144,6 @@ def plot_mesh(path: str | Path, layout: Layout, out: str | Path, *, title: str =
     """
     plt = _pyplot()
     from matplotlib.collections import PolyCollection
-    from matplotlib.patches import Patch
 
     groups = read_msh_triangles(path)
     box = layout.box
@@ -136,16 +152,19 @@ def plot_mesh(path: str | Path, layout: Layout, out: str | Path, *, title: str =
         half = 1.6
     else:
         (cx, cy), half = box.center, 0.6 * max(box.x1 - box.x0, box.y1 - box.y0)
-    aspect = min(max((box.x1 - box.x0) / (box.y1 - box.y0), 0.8), 2.5)  # of the first panel
-    fig, axes = plt.subplots(1, 2, figsize=(6.0 * aspect + 5.0, 6.0),
-                             gridspec_kw={"width_ratios": [aspect, 1.0]})
+    aspect = min(max((box.x1 - box.x0) / (box.y1 - box.y0), 0.35), 2.5)  # of the first panel
+    height = 5.0  # of the panels (inches); 0.7 inch beside each for its tick labels
+    fig, axes = plt.subplots(1, 2, figsize=(height * (aspect + 1.0) + 1.4, height + 1.2),
+                             gridspec_kw={"width_ratios": [aspect, 1.0]}, layout="constrained")
     for k, ax in enumerate(axes):
         for name, tri in groups.items():
             colour = _GROUP_COLOURS.get(name, "#c7b3e6")
-            edge = "#4d4d4d" if k == 1 else "face"
-            ax.add_collection(PolyCollection(tri, facecolors=colour, edgecolors=edge,
+            # the whole model: sub-pixel triangles, filled without antialiasing (no seams,
+            # a small PNG); the zoom: element edges drawn
+            ax.add_collection(PolyCollection(tri, facecolors=colour,
+                                             edgecolors="#4d4d4d" if k == 1 else "none",
                                              linewidths=0.15 if k == 1 else 0.0,
-                                             rasterized=True))
+                                             antialiaseds=k == 1, rasterized=True))
         _draw_layout_overlay(ax, layout)
         ax.set_aspect("equal")
         ax.set_xlabel("x / a")
@@ -155,13 +174,20 @@ def plot_mesh(path: str | Path, layout: Layout, out: str | Path, *, title: str =
     axes[1].set_xlim(cx - half, cx + half)
     axes[1].set_ylim(cy - half, cy + half)
     axes[1].set_title("cavity and its neighbourhood" if layout.cavities else "mesh")
-    handles = [Patch(color=_GROUP_COLOURS.get(n, "#c7b3e6"), label=n) for n in groups]
-    lines, labels = axes[0].get_legend_handles_labels()
-    axes[0].legend(handles + lines, [h.get_label() for h in handles] + labels,
-                   loc="upper left", bbox_to_anchor=(0.0, -0.12), ncol=6, fontsize=8)
+    handles, labels = _mesh_legend_entries(groups, axes[0])
+    width = fig.get_figwidth()
+    longest = max((len(t) for t in labels), default=1)
+    ncol = max(1, min(len(labels), int(width / (0.35 + 0.065 * longest))))
+    fig.legend(handles, labels, loc="outside lower center", ncol=ncol, fontsize=8,
+               frameon=False, handlelength=1.6, columnspacing=1.2)
+    rows = -(-len(labels) // ncol)
+    fig.set_figheight(height + 1.0 + 0.17 * rows)  # title, x labels, legend: no empty bands
     n_tri = sum(len(t) for t in groups.values())
-    return _save(fig, out, title=title or f"{layout.name}: {n_tri} triangles", dpi=150,
-                 bbox_inches="tight")
+    fig.suptitle(title or f"{layout.name}: {n_tri} triangles")
+    out = Path(out)
+    fig.savefig(out, dpi=110, bbox_inches="tight", pad_inches=0.08)
+    plt.close(fig)
+    return out
 
 
 def plot_design(design, out: str | Path, *, title: str = "") -> Path:

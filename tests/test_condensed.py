@@ -99,8 +99,8 @@ def test_condensed_agrees_with_the_remesh_everything_evaluator(pol, mesh_cache):
     assert diff < max(3 * err, 1e-4), (c.fitness, f.fitness, f_fine.fitness)
 
 
-def _small_run(tmp_path, mesh_cache):
-    """A 6-generation condensed GA run of a small device through the CLI."""
+def _small_run(tmp_path, mesh_cache, evaluator="condensed"):
+    """A 6-generation GA run of a small device through the CLI."""
     from pncdolfinx.cli import main
 
     cfg_file = tmp_path / "o.toml"
@@ -125,7 +125,8 @@ generations = 6
 refine_generations = 0
 population = 8
 seed = 2
-""")
+evaluator = "EVALUATOR"
+""".replace("EVALUATOR", evaluator))
     out = tmp_path / "out"
     assert main(["optimize", str(cfg_file), "-o", str(out), "--cache", str(mesh_cache),
                  "--no-spectrum"]) == 0
@@ -142,10 +143,12 @@ def test_ga_with_the_condensed_evaluator(tmp_path, mesh_cache):
 
 
 @pytest.mark.slow
-def test_spectrum_of_the_optimized_design_on_the_optimizers_mesh(tmp_path, mesh_cache):
+@pytest.mark.parametrize("evaluator", ["condensed", "pixel"])
+def test_spectrum_of_the_optimized_design_on_the_optimizers_mesh(evaluator, tmp_path,
+                                                                  mesh_cache):
     from pncdolfinx.cli import main
 
-    cfg_file, out = _small_run(tmp_path, mesh_cache)
+    cfg_file, out = _small_run(tmp_path, mesh_cache, evaluator)
     # the finished run, resumed, goes straight to the spectrum of its best design: on the
     # optimizer's own mesh its target point reproduces the GA's best fitness to round-off
     assert main(["optimize", str(cfg_file), "-o", str(out), "--cache", str(mesh_cache),

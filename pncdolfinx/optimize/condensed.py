@@ -273,6 +273,11 @@ class CondensedEvaluator(Evaluator):
         K = dolfinx.fem.assemble_matrix(dolfinx.fem.form(k)).to_scipy()
         Mm = dolfinx.fem.assemble_matrix(dolfinx.fem.form(m)).to_scipy()
         coords, bs = _scalar_dofs(V)
+        bnd, match, inner = self._match_gamma(coords, bs)
+        return K.tocsr(), Mm.tocsr(), bnd, match, inner, V
+
+    def _match_gamma(self, coords: np.ndarray, bs: int):
+        """A cavity mesh's boundary dofs, their positions in Gamma, and its interior dofs."""
         bnd = np.flatnonzero(_boundary_mask(coords, self.cell.rect))
         tree = cKDTree(self.gamma_coords)
         # match node by coordinates, then component
@@ -288,7 +293,7 @@ class CondensedEvaluator(Evaluator):
             raise RuntimeError("the cavity mesh does not conform to the exterior on the cell "
                                "boundary")
         inner = np.setdiff1d(np.arange(len(coords)), bnd)
-        return K.tocsr(), Mm.tocsr(), bnd, match, inner, V
+        return bnd, match, inner
 
     def _solve(self, design: np.ndarray, key: str) -> Evaluation:
         t0 = time.perf_counter()

@@ -1,6 +1,6 @@
 """Spectra, resonances, Q and fields of an optimized cavity: what ``pnc optimize`` ends with.
 
-With the condensed evaluator the design is swept on the optimizer's own mesh (the exterior
+With the pixel or condensed evaluator the design is swept on the optimizer's own mesh (the exterior
 glued to the cavity mesh, :class:`~pncdolfinx.optimize.condensed.GluedDevice`, serial on
 rank 0): ``spectrum.json/png``, ``field.*``. A resonance of Q ~ 1e5 moves by more than its
 width when the device is remeshed, so the remeshed full model's spectrum, which every
@@ -52,7 +52,7 @@ def final_spectra(cfg, opt, design, *, comm, outdir, cache=None, progress=None) 
 
     Returns:
         ``{"optimizer": Spectrum | None, "remeshed": Spectrum}``; the first only with the
-        condensed evaluator and only on rank 0.
+        pixel or condensed evaluator and only on rank 0.
     """
     from mpi4py import MPI
 
@@ -74,14 +74,11 @@ def final_spectra(cfg, opt, design, *, comm, outdir, cache=None, progress=None) 
                   n_points=13, max_solves=60)
     ladder = target_ladder(W)
     result: dict = {"optimizer": None}
-    if opt.evaluator == "condensed":
-        from pncdolfinx.optimize.condensed import CondensedEvaluator
+    if opt.evaluator in ("pixel", "condensed"):
+        from pncdolfinx.optimize.run import make_evaluator
 
         if comm.rank == 0:
-            c = dataclasses.replace(cfg, cavity=dataclasses.replace(
-                cfg.cavity, N=design.shape[0], design=None))
-            ev = CondensedEvaluator(c, opt.polarization, W, comm=MPI.COMM_SELF, cache=cache,
-                                    e_star=opt.e_star, port=opt.port, goal=opt.goal)
+            ev = make_evaluator(cfg, opt, MPI.COMM_SELF, design.shape[0], cache=cache)
             glued = ev.glued_device(design)
             say(f"spectrum on the optimizer's mesh ({glued.dofs} dofs, serial)")
             spec = compute_spectrum(best_cfg, dataclasses.replace(sweep, eigen=False),
@@ -111,7 +108,7 @@ def final_spectra(cfg, opt, design, *, comm, outdir, cache=None, progress=None) 
     u = model.device.solve(float(omega_hat_from_W(W)))
     save_field(u, model.mesh.layout, out, "field", comm=comm,
                title=f"{opt.polarization} |u| at the target W = {W}")
-    for line in _report(spec, "remeshed" if opt.evaluator == "condensed" else "device", W):
+    for line in _report(spec, "device" if opt.evaluator == "full" else "remeshed", W):
         say(line)
     result["remeshed"] = spec
     return result

@@ -36,8 +36,8 @@ from pncdolfinx.validation import check as _check
 
 _finite = is_finite
 
-__all__ = ["Optimization", "OptimizationResult", "evaluator_factory", "run_key",
-           "run_optimization"]
+__all__ = ["Optimization", "OptimizationResult", "evaluator_factory", "make_evaluator",
+           "run_key", "run_optimization"]
 
 
 @dataclass(frozen=True)
@@ -51,8 +51,10 @@ class Optimization:
         generations: generations of the first stage (1000 in the paper).
         refine_generations: generations of the 2N x 2N stage (2000; 0 skips it).
         e_star: minimum solid width in units of a (a/30).
-        evaluator: ``"condensed"`` (default: the fixed device condensed onto the cavity
-            boundary once per frequency, candidates solve the cavity only) or ``"full"``
+        evaluator: ``"pixel"`` (default: the fixed device condensed onto the cavity
+            boundary once per frequency, candidates assembled from precomputed pixel
+            matrices on one structured 2N x 2N cavity mesh, no meshing), ``"condensed"``
+            (the same condensation, each candidate's cavity meshed by gmsh) or ``"full"``
             (remesh and solve the whole device for every candidate).
         ranks_per_group: MPI ranks that evaluate one candidate together.
         port: the output port whose Sigma region is measured (``""``: the device's objective
@@ -70,7 +72,7 @@ class Optimization:
     generations: int = 1000
     refine_generations: int = 2000
     e_star: float = 1 / 30
-    evaluator: str = "condensed"
+    evaluator: str = "pixel"
     ranks_per_group: int = 1
     port: str = ""
     goal: str = "drop"
@@ -97,11 +99,12 @@ class Optimization:
         _check("Optimization", "e_star", self.e_star, _finite(self.e_star)
                and 0 < self.e_star < 0.5, "minimum width must lie in (0, a/2)")
         _check("Optimization", "evaluator", self.evaluator,
-               self.evaluator in ("condensed", "full"), "choose 'condensed' or 'full'")
+               self.evaluator in ("pixel", "condensed", "full"),
+               "choose 'pixel', 'condensed' or 'full'")
         check_count("Optimization", "ranks_per_group", self.ranks_per_group, minimum=1)
         _check("Optimization", "ranks_per_group", self.ranks_per_group,
                self.evaluator == "full" or self.ranks_per_group == 1,
-               "the condensed evaluator runs on one rank per group")
+               "the pixel and condensed evaluators run on one rank per group")
         _check("Optimization", "port", self.port, isinstance(self.port, str),
                "must be a port name (a string)")
         _check("Optimization", "goal", self.goal, self.goal in ("drop", "raise"),
@@ -115,6 +118,10 @@ class Optimization:
         kw["generations"] = self.generations if stage == 0 else self.refine_generations
         kw["seed"] = self.seed + stage
         return GAOptions(**kw)
+
+    def grid(self) -> int:
+        """Pixels per side of the pixel evaluator's cavity mesh: the finest stage's N."""
+        return max(N for N, _ in self.stages())
 
     def stages(self) -> list[tuple[int, int]]:
         """(N, generations) of each stage."""
@@ -153,22 +160,31 @@ def run_key(cfg, opt: Optimization) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
-def evaluator_factory(cache=None):
-    """The ``evaluator_factory`` of :func:`run_optimization` that ``pnc optimize`` uses.
+def make_evaluator(cfg, opt: Optimization, comm, N: int, *, cache=None):
+    """The evaluator that ``opt.evaluator`` names, for the design cell at N x N.
 
-    It builds the evaluator that ``opt.evaluator`` names for the design cell at N x N.
+    The pixel evaluator meshes the cell on the finest grid of all stages (2N when the GA
+    refines), so every stage is scored on one discretisation.
     """
+    import dataclasses
+
+    from pncdolfinx.optimize.condensed import CondensedEvaluator
+    from pncdolfinx.optimize.evaluate import FullEvaluator
+    from pncdolfinx.optimize.pixels import PixelEvaluator
+
+    c = dataclasses.replace(cfg, cavity=dataclasses.replace(cfg.cavity, N=N, design=None))
+    kw = dict(comm=comm, cache=cache, e_star=opt.e_star, port=opt.port, goal=opt.goal)
+    if opt.evaluator == "pixel":
+        return PixelEvaluator(c, opt.polarization, opt.W, grid=opt.grid(), **kw)
+    cls = CondensedEvaluator if opt.evaluator == "condensed" else FullEvaluator
+    return cls(c, opt.polarization, opt.W, **kw)
+
+
+def evaluator_factory(cache=None):
+    """The ``evaluator_factory`` of :func:`run_optimization` that ``pnc optimize`` uses."""
 
     def factory(cfg, opt: Optimization, group, N: int):
-        import dataclasses
-
-        from pncdolfinx.optimize.condensed import CondensedEvaluator
-        from pncdolfinx.optimize.evaluate import FullEvaluator
-
-        c = dataclasses.replace(cfg, cavity=dataclasses.replace(cfg.cavity, N=N, design=None))
-        cls = CondensedEvaluator if opt.evaluator == "condensed" else FullEvaluator
-        return cls(c, opt.polarization, opt.W, comm=group, cache=cache, e_star=opt.e_star,
-                   port=opt.port, goal=opt.goal)
+        return make_evaluator(cfg, opt, group, N, cache=cache)
 
     return factory
 

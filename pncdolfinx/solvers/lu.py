@@ -14,7 +14,7 @@ from pncdolfinx import _stack  # noqa: F401  (must precede petsc4py)
 
 from petsc4py import PETSc
 
-__all__ = ["mumps_ksp", "mumps_lu", "mumps_solve", "scipy_to_petsc"]
+__all__ = ["PatternLU", "mumps_ksp", "mumps_lu", "mumps_solve", "scipy_to_petsc"]
 
 
 def mumps_ksp(ksp, *, operator=None, prefix: str | None = None):
@@ -58,3 +58,58 @@ def mumps_solve(A, b: np.ndarray) -> np.ndarray:
     ksp.destroy()
     M.destroy()
     return out
+
+
+class PatternLU:
+    """MUMPS LU of a sequence of matrices that share one sparsity pattern (serial).
+
+    The symbolic analysis (ordering, elimination tree) is done for the first matrix only;
+    every later :meth:`factor` redoes the numeric factorization alone. The factors serve
+    any number of :meth:`solve` calls, e.g. a forward and an adjoint solve.
+
+    Args:
+        indptr, indices: the CSR pattern (sorted column indices).
+        symmetric: the matrices are (complex) symmetric, A^T = A: MUMPS factors them as
+            L D L^T, about half the work of LU.
+    """
+
+    def __init__(self, indptr: np.ndarray, indices: np.ndarray, *, symmetric: bool = False):
+        n = len(indptr) - 1
+        self.indptr = np.asarray(indptr, dtype=PETSc.IntType)
+        self.indices = np.asarray(indices, dtype=PETSc.IntType)
+        self.A = PETSc.Mat().createAIJ(size=(n, n), csr=(self.indptr, self.indices,
+                                                         np.zeros(len(indices), complex)),
+                                       comm=PETSc.COMM_SELF)
+        self.A.assemble()
+        self.symmetric = symmetric
+        if symmetric:
+            self.A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
+            self.A.setOption(PETSc.Mat.Option.SYMMETRY_ETERNAL, True)
+        self.ksp = mumps_ksp(PETSc.KSP().create(PETSc.COMM_SELF), operator=self.A)
+        if symmetric:
+            self.ksp.getPC().setType(PETSc.PC.Type.CHOLESKY)
+            self.ksp.getPC().setFactorSolverType("mumps")
+        self.x, self.b = self.A.createVecRight(), self.A.createVecLeft()
+        self.factored = False
+
+    def factor(self, data: np.ndarray) -> None:
+        """Factor the matrix with these values on the pattern."""
+        self.A.setValuesCSR(self.indptr, self.indices, data)
+        self.A.assemble()
+        self.ksp.setOperators(self.A)
+        self.ksp.setUp()
+        self.factored = True
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        """A^-1 rhs with the current factors."""
+        self.b.array[:] = rhs
+        self.ksp.solve(self.b, self.x)
+        if self.ksp.getConvergedReason() < 0:
+            raise RuntimeError(f"the MUMPS solve failed (PETSc reason "
+                               f"{self.ksp.getConvergedReason()})")
+        return self.x.array.copy()
+
+    def destroy(self) -> None:
+        """Free the PETSc objects."""
+        self.ksp.destroy()
+        self.A.destroy()

@@ -1,0 +1,142 @@
+"""Pixel-exact cavity assembly: matrices, the bordered solve, stage continuity, the GA path."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from pncdolfinx.geometry.layouts import Rect
+from pncdolfinx.optimize.condensed import CondensedEvaluator
+from pncdolfinx.optimize.filters import random_feasible_designs
+from pncdolfinx.optimize.pixels import PixelCell, PixelEvaluator, upsample
+from pncdolfinx.params import PML, Cavity, DeviceConfig, Resolution, Waveguide
+
+W = {"sh": 0.5958, "inplane": 0.5243}
+
+
+def cfg(N, h=0.2):
+    return DeviceConfig(waveguide=Waveguide(n_cols=9, n_rows=3), cavity=Cavity(N=N, H=1),
+                        pml=PML(left=6, right=6, bottom=1, top=1),
+                        resolution=Resolution(h_bulk=h))
+
+
+@pytest.mark.parametrize("pol", ["sh", "inplane"])
+def test_pixel_sums_equal_the_assembled_design(pol):
+    """sum_p w_p K_p equals DOLFINx's assembly with a DG0 weight; rigid motion, mass."""
+    M = 8
+    pc = PixelCell(Rect(0.0, 0.0, 1.0, 1.0), M, polarization=pol, lam_hat=1.17)
+    rng = np.random.default_rng(0)
+    wk, wm = rng.random(M * M), rng.random(M * M)
+    wk[rng.random(M * M) < 0.3] = 0.0
+    wm[wk == 0] = 0.0
+    K, Mm = pc.matrices(wk, wm)
+    K_ref, M_ref = pc.assemble_dolfinx(wk, wm)
+    K = K - sp_diag(pc.untouched(np.maximum(wk, wm)).astype(float))  # the u = 0 rows
+    assert abs(K - K_ref).max() < 1e-12 * abs(K_ref).max()
+    assert abs(Mm - M_ref).max() < 1e-12 * abs(M_ref).max()
+    one = np.ones(pc.n_dofs) if pol == "sh" else np.tile([1.0, 0.0], pc.n_dofs // 2)
+    Kf, _ = pc.matrices(np.ones(M * M))
+    assert np.abs(Kf @ one).max() < 1e-12  # a rigid translation stores no energy
+    design = rng.random((M, M)) < 0.5
+    _, Md = pc.matrices(design.ravel().astype(float))
+    assert one @ Md @ one == pytest.approx(design.mean(), rel=1e-12)  # solid area, a = 1
+
+
+def sp_diag(v):
+    import scipy.sparse as sp
+
+    return sp.diags(v)
+
+
+def test_mesh_has_the_square_symmetry():
+    """A design with the GA's 1/8 symmetry gets a symmetric operator: mirror and transpose."""
+    M = 6
+    pc = PixelCell(Rect(0.0, 0.0, 1.0, 1.0), M, polarization="sh")
+    x, y = pc.coords[:, 0], pc.coords[:, 1]
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(pc.coords)
+    from pncdolfinx.geometry.design import decode, gene_count
+
+    d = decode(np.random.default_rng(1).integers(0, 2, gene_count(M)), M).ravel()
+    K, _ = pc.matrices(d.astype(float))
+    for image in (np.column_stack([1 - x, y]), np.column_stack([y, x])):
+        perm = tree.query(image)[1]
+        assert abs(K[perm][:, perm] - K).max() < 1e-12
+
+
+def test_upsample_keeps_blocks():
+    d = np.array([[1, 0], [0, 1]])
+    assert np.array_equal(upsample(d, 4), np.kron(d, np.ones((2, 2))))
+    with pytest.raises(ValueError, match="does not divide"):
+        upsample(d, 5)
+
+
+@pytest.mark.parametrize("pol", ["sh", "inplane"])
+def test_pixel_evaluator_equals_the_glued_solve(pol, mesh_cache):
+    """Condensed pixel solve = direct solve of the exterior glued to the pixel mesh."""
+    ev = PixelEvaluator(cfg(6), pol, W[pol], grid=12, cache=mesh_cache)
+    for d in [*random_feasible_designs(6, 2, seed=3), np.ones((6, 6), dtype=np.int8)]:
+        f = ev.prepare(d)[0]
+        res = ev.evaluate(f)
+        E, phi_out = ev.glued_solve(f)
+        assert res.E == pytest.approx(E, rel=1e-10)
+        assert res.seconds["phi_out"] == pytest.approx(phi_out, rel=1e-10)
+
+
+@pytest.mark.parametrize("pol", ["sh", pytest.param("inplane", marks=pytest.mark.slow)])
+def test_pixel_and_gmsh_cavities_agree_within_discretisation(pol, mesh_cache):
+    """Same exterior, two cavity meshes of the same pixels.
+
+    The pixel cavity's E lies inside the scatter of the gmsh cavity's E over three cavity
+    mesh sizes (one pixel, a/40, a/80): the two differ by no more than the gmsh cavity's
+    own discretisation error. Measured (N = 30 on the 60 grid, h_bulk = 0.2a): SH 2e-6
+    relative apart within a scatter of 3e-5; P 4e-4 apart within a scatter of 2e-3.
+    """
+    N, grid = 30, 60
+    ev = PixelEvaluator(cfg(N), pol, W[pol], grid=grid, cache=mesh_cache)
+    designs = [ev.prepare(d)[0] for d in random_feasible_designs(N, 2, seed=11)]
+    E_gmsh = []
+    for h in (None, 0.025, 0.0125):
+        c = replace(cfg(N), resolution=replace(cfg(N).resolution, h_cavity=h))
+        gm = CondensedEvaluator(c, pol, W[pol], cache=mesh_cache, segments_per_pixel=grid // N)
+        E_gmsh.append([gm.evaluate(f).E for f in designs])
+    E_gmsh = np.array(E_gmsh)
+    for f, col in zip(designs, E_gmsh.T, strict=True):
+        E = ev.evaluate(f).E
+        spread = col.max() - col.min()
+        assert spread < 5e-3 * abs(col.mean())  # the gmsh cavity is converged that far
+        assert col.min() - 0.5 * spread <= E <= col.max() + 0.5 * spread, (E, col)
+
+
+def test_refined_design_keeps_its_fitness(mesh_cache):
+    """A stage-1 design and its 2 x 2 refinement are the same pixels on the 2N grid."""
+    N = 6
+    ev1 = PixelEvaluator(cfg(N), "sh", W["sh"], grid=2 * N, cache=mesh_cache)
+    ev2 = PixelEvaluator(replace(cfg(N), cavity=Cavity(N=2 * N, H=1)), "sh", W["sh"],
+                         grid=2 * N, cache=mesh_cache)
+    for d in random_feasible_designs(N, 3, seed=5):
+        f = ev1.prepare(d)[0]
+        fine = upsample(f, 2 * N)
+        a, b = ev1.evaluate(f), ev2.evaluate(fine)
+        assert a.fitness == pytest.approx(b.fitness, rel=1e-10, abs=1e-12)
+
+
+def test_ga_continues_across_stages_with_the_pixel_evaluator(tmp_path, mesh_cache):
+    """The best fitness of stage 1 is where stage 2 starts, to 1e-10."""
+    import json
+
+    from mpi4py import MPI
+
+    from pncdolfinx.optimize.run import Optimization, evaluator_factory, run_optimization
+
+    opt = Optimization(polarization="sh", W=W["sh"], N=6, generations=3, refine_generations=2,
+                       population=6, seed=1, evaluator="pixel")
+    res = run_optimization(cfg(6), opt, comm=MPI.COMM_WORLD, outdir=tmp_path,
+                           evaluator_factory=evaluator_factory(mesh_cache), config_key="k")
+    hist = json.loads((tmp_path / "history.json").read_text())
+    assert hist["stage"] == 1 and hist["N"] == 12
+    end_1 = hist["previous"][0]["history"][-1]["best"]
+    start_2 = hist["history"][0]["population_best"]
+    assert start_2 <= end_1 + 1e-10  # the seed (refined best) kept its fitness
+    assert res.best_fitness <= end_1 + 1e-10
