@@ -1,13 +1,15 @@
-"""Evaluator benchmark: condensed versus full (remesh-everything), measured in one run.
+"""Evaluator benchmark: pixel, gmsh-cavity condensed and full evaluators, in one run.
 
-On the default 21a x 14.7a drop filter (SH and P) at N = 60 (and N = 30): the one-off
-precomputation of the condensed evaluator (time and memory), and the per-candidate time of
-both evaluators on the same random feasible designs, with their ratio and the fitness
-difference between them. Ends with the time of a paper-scale run (20 individuals x 1000
-generations at 30 x 30 + 2000 at 60 x 60) extrapolated from the measured per-candidate
-times, on 1 and 2 ranks (one evaluation group per rank).
+On the default 21a x 14.7a drop filter (SH and P) at N = 60 and N = 30, both on the 60 x 60
+pixel grid of the two GA stages: the one-off precomputation (time and memory), the
+per-candidate time of the pixel evaluator (candidates assembled from pixel matrices), the
+gmsh-cavity condensed evaluator (each cavity meshed by gmsh) and the remesh-everything
+evaluator, on the same random feasible designs, with their ratios and fitness differences.
+Ends with the time of a paper-scale run (20 individuals x 1000 generations at 30 x 30 +
+2000 at 60 x 60) extrapolated from the measured pixel-evaluator times, on 1 and 2 ranks.
+Run it with nothing else on the machine.
 
-    .venv/bin/python benchmarks/evaluator.py [--small] [--full-designs 2] [--designs 6]
+    .venv/bin/python benchmarks/evaluator.py [--small] [--full-designs 2] [--designs 8]
 """
 
 import argparse
@@ -20,6 +22,7 @@ from pncdolfinx import _stack  # noqa: F401
 from pncdolfinx.optimize.condensed import CondensedEvaluator
 from pncdolfinx.optimize.evaluate import FullEvaluator
 from pncdolfinx.optimize.filters import random_feasible_designs
+from pncdolfinx.optimize.pixels import PixelEvaluator
 from pncdolfinx.params import PML, Cavity, DeviceConfig, Waveguide
 
 TARGET = {"sh": 0.6263142, "inplane": 0.5243017}
@@ -32,8 +35,8 @@ def rss_mib() -> float:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--small", action="store_true", help="a 9a x 6.7a device (quick check)")
-    p.add_argument("--designs", type=int, default=6)
-    p.add_argument("--full-designs", type=int, default=2)
+    p.add_argument("--designs", type=int, default=8)
+    p.add_argument("--full-designs", type=int, default=0)
     p.add_argument("--polarizations", nargs="*", default=["sh", "inplane"])
     args = p.parse_args()
     base = DeviceConfig()
@@ -48,35 +51,46 @@ def main() -> None:
                 W = TARGET[pol]
                 m0 = rss_mib()
                 t0 = time.perf_counter()
-                ce = CondensedEvaluator(cfg, pol, W, cache=cache)
+                pe = PixelEvaluator(cfg, pol, W, grid=60, cache=cache)
                 pre = time.perf_counter() - t0
                 m1 = rss_mib()
-                ds = random_feasible_designs(N, args.designs, seed=1)
+                ds = [pe.prepare(d)[0] for d in random_feasible_designs(N, args.designs,
+                                                                        seed=1)]
+                pe.evaluate(ds[0])  # first factorization: MUMPS's symbolic analysis
                 t0 = time.perf_counter()
-                cond = [ce.evaluate(d) for d in ds]
-                tc = (time.perf_counter() - t0) / len(ds)
-                line = (f"{pol:8s} N = {N}: exterior {ce.n_ext} dofs, boundary {len(ce.gamma)} "
-                        f"dofs; precomputation {pre:.1f} s, +{m1 - m0:.0f} MiB peak RSS; "
-                        f"condensed {tc:.3f} s per candidate")
-                if N == 60 or args.full_designs:
+                pix = [pe.evaluate(d) for d in ds[1:]]
+                tp = (time.perf_counter() - t0) / len(pix)
+                t_solve = sum(e.seconds["solve"] for e in pix) / len(pix)
+                ce = CondensedEvaluator(cfg, pol, W, cache=cache, segments_per_pixel=60 // N)
+                t0 = time.perf_counter()
+                cond = [ce.evaluate(d) for d in ds[1:]]
+                tc = (time.perf_counter() - t0) / len(cond)
+                diff = max(abs(a.fitness - b.fitness) for a, b in zip(pix, cond, strict=True))
+                line = (f"{pol:8s} N = {N} (60 x 60 grid): exterior {pe.n_ext} dofs, boundary "
+                        f"{len(pe.gamma)} dofs, cavity {pe.pixels.n_dofs} dofs; "
+                        f"precomputation {pre:.1f} s, +{m1 - m0:.0f} MiB peak RSS\n"
+                        f"    pixel {tp:.4f} s per candidate (factor + solve {t_solve:.4f} s); "
+                        f"gmsh cavity {tc:.4f} s; ratio {tc / tp:.1f}x; max |fitness "
+                        f"difference| {diff:.2e}")
+                if args.full_designs:
                     fe = FullEvaluator(cfg, pol, W, cache=cache)
-                    k = max(1, args.full_designs)
+                    k = args.full_designs
                     t0 = time.perf_counter()
-                    full = [fe.evaluate(d) for d in ds[:k]]
+                    full = [fe.evaluate(d) for d in ds[1:k + 1]]
                     tf = (time.perf_counter() - t0) / k
-                    diff = max(abs(a.fitness - b.fitness) / abs(b.fitness)
-                               for a, b in zip(cond, full, strict=False))
-                    line += (f"; full {tf:.2f} s per candidate; ratio {tf / tc:.0f}x; "
-                             f"max fitness difference {diff:.2e}")
-                per_candidate[(pol, N)] = tc
+                    diff = max(abs(a.fitness - b.fitness) for a, b in zip(pix, full,
+                                                                          strict=False))
+                    line += (f"\n    full {tf:.2f} s per candidate; ratio to pixel "
+                             f"{tf / tp:.0f}x; max |fitness difference| {diff:.2e}")
+                per_candidate[(pol, N)] = tp
                 print(line, flush=True)
     for pol in args.polarizations:
         if (pol, 30) in per_candidate and (pol, 60) in per_candidate:
             evals30, evals60 = 19 * 1000 + 1, 19 * 2000 + 1  # elites are not re-evaluated
             total = evals30 * per_candidate[(pol, 30)] + evals60 * per_candidate[(pol, 60)]
             print(f"{pol}: paper-scale run ({evals30 + evals60} evaluations) extrapolated: "
-                  f"{total / 3600:.1f} h on 1 rank, {total / 7200:.1f} h on 2 ranks "
-                  f"(condensed evaluator, per-candidate times above)")
+                  f"{total / 60:.1f} min on 1 rank, {total / 120:.1f} min on 2 ranks "
+                  f"(pixel evaluator, per-candidate times above)")
 
 
 if __name__ == "__main__":

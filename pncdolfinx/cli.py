@@ -221,6 +221,9 @@ def cmd_plot(args) -> int:
     if (folder / "history.json").exists():
         made.append(viz.plot_history(json.loads((folder / "history.json").read_text()),
                                      folder / "history.png"))
+    if (folder / "adjoint_history.json").exists():
+        made.append(viz.plot_adjoint_history(
+            json.loads((folder / "adjoint_history.json").read_text()), folder / "history.png"))
     if (folder / "best_design.npz").exists():
         d = np.load(folder / "best_design.npz")
         made.append(viz.plot_design(d["design"], folder / "best_design.png",
@@ -258,15 +261,27 @@ def cmd_optimize(args) -> int:
     if args.evaluator is not None:
         opt = dataclasses.replace(opt, evaluator=args.evaluator)
     out = _outdir(args, comm)
-    _say(comm, f"optimizing the {cfg.device} cavity with the {opt.evaluator} evaluator "
-               f"({opt.polarization}, W = {opt.W}, "
-               f"{opt.N}x{opt.N} for {opt.generations} generations"
-               + (f", then {2 * opt.N}x{2 * opt.N} for {opt.refine_generations}"
-                  if opt.refine_generations else "") + f") on {comm.size} rank(s)")
+    if opt.method == "adjoint":
+        _say(comm, f"optimizing the {cfg.device} cavity by adjoint gradients and MMA "
+                   f"({opt.polarization}, W = {opt.W}, {opt.N}x{opt.N} densities on the "
+                   f"{opt.grid()}x{opt.grid()} pixel grid, {opt.iterations} iterations)")
+    else:
+        _say(comm, f"optimizing the {cfg.device} cavity with the {opt.evaluator} evaluator "
+                   f"({opt.polarization}, W = {opt.W}, "
+                   f"{opt.N}x{opt.N} for {opt.generations} generations"
+                   + (f", then {2 * opt.N}x{2 * opt.N} for {opt.refine_generations}"
+                      if opt.refine_generations else "") + f") on {comm.size} rank(s)")
     say = lambda msg: _say(comm, "  " + msg)  # noqa: E731
-    result = run_optimization(cfg, opt, comm=comm, outdir=out,
-                              evaluator_factory=evaluator_factory(args.cache),
-                              resume=args.resume, config_key=run_key(cfg, opt), progress=say)
+    if opt.method == "adjoint":
+        from pncdolfinx.optimize.adjoint import run_adjoint
+
+        result = run_adjoint(cfg, opt, comm=comm, outdir=out, cache=args.cache,
+                             resume=args.resume, progress=say, config_key=run_key(cfg, opt))
+    else:
+        result = run_optimization(cfg, opt, comm=comm, outdir=out,
+                                  evaluator_factory=evaluator_factory(args.cache),
+                                  resume=args.resume, config_key=run_key(cfg, opt),
+                                  progress=say)
     if comm.rank == 0:
         from pncdolfinx import viz
 
@@ -274,9 +289,13 @@ def cmd_optimize(args) -> int:
                             fitness=result.best_fitness)
         viz.plot_design(result.best_design, out / "best_design.png",
                         title=f"best design, E/E_ref = {result.best_fitness:.4g}")
-        viz.plot_history(json.loads((out / "history.json").read_text()), out / "history.png")
+        if opt.method == "adjoint":
+            viz.plot_adjoint_history(result.history, out / "history.png")
+        else:
+            viz.plot_history(json.loads((out / "history.json").read_text()),
+                             out / "history.png")
         (out / "result.json").write_text(json.dumps(result.to_dict(), indent=1))
-    _say(comm, f"  wrote {out}/best_design.npz/.png, history.json/.png, result.json")
+    _say(comm, f"  wrote {out}/best_design.npz/.png, history.png, result.json")
     if not args.no_spectrum:
         final_spectra(cfg, opt, result.best_design, comm=comm, outdir=out, cache=args.cache,
                       progress=say)

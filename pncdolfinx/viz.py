@@ -13,6 +13,7 @@ from pncdolfinx.geometry.layouts import Layout
 
 __all__ = [
     "field_magnitude",
+    "plot_adjoint_history",
     "plot_bands",
     "plot_design",
     "plot_field",
@@ -413,6 +414,32 @@ def render_field_pyvista(u, out: str | Path, *, title: str = "|u|") -> Path | No
     plotter.screenshot(str(out))
     plotter.close()
     return out
+
+
+def plot_adjoint_history(history: list[dict], out: str | Path, *, title: str = "") -> Path:
+    """Adjoint run: objective J and grayness per iteration, continuation steps marked."""
+    plt = _pyplot()
+    it = np.array([h["iteration"] for h in history])
+    J = np.array([h["J"] for h in history])
+    gray = np.array([h["grayness"] for h in history])
+    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True,
+                                  gridspec_kw={"height_ratios": [2, 1]})
+    ax.semilogy(it, np.maximum(J, 1e-12), "-", color="k", lw=1.0)
+    steps = [(h["iteration"], h["beta"], h["q_smooth"]) for k, h in enumerate(history)
+             if k == 0 or (h["beta"], h["q_smooth"]) != (history[k - 1]["beta"],
+                                                        history[k - 1]["q_smooth"])]
+    for i0, beta, q in steps:
+        for a in (ax, ax2):
+            a.axvline(i0, color="#1f77b4", lw=0.6, alpha=0.6)
+        ax.annotate(f"β {beta:g}\n" + (f"Q_s {q:.0e}" if q else "real W"), (i0, 1.0),
+                    xycoords=("data", "axes fraction"), fontsize=7, va="top")
+    ax.set_ylabel("J = E / E_ref")
+    ax.grid(alpha=0.3, which="both")
+    ax2.plot(it, gray, color="#d62728", lw=1.0)
+    ax2.set_ylabel("grayness")
+    ax2.set_xlabel("iteration")
+    ax2.grid(alpha=0.3)
+    return _save(fig, out, title=title or "adjoint optimization")
 
 
 def plot_history(history, out: str | Path, *, title: str = "") -> Path:

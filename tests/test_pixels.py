@@ -115,6 +115,7 @@ def test_refined_design_keeps_its_fitness(mesh_cache):
     ev1 = PixelEvaluator(cfg(N), "sh", W["sh"], grid=2 * N, cache=mesh_cache)
     ev2 = PixelEvaluator(replace(cfg(N), cavity=Cavity(N=2 * N, H=1)), "sh", W["sh"],
                          grid=2 * N, cache=mesh_cache)
+    assert ev1._key() == ev2._key()  # one exterior, one precomputation for both stages
     for d in random_feasible_designs(N, 3, seed=5):
         f = ev1.prepare(d)[0]
         fine = upsample(f, 2 * N)

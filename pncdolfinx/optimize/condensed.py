@@ -103,11 +103,14 @@ class CondensedEvaluator(Evaluator):
         cache: mesh cache folder; the precomputation is cached there too.
         e_star: minimum solid width in units of a.
         segments_per_pixel: boundary segments per pixel side (k in n = k N).
+        q_smooth: evaluate at the complex frequency omega (1 - i / (2 Q_s)) instead of
+            omega (a Lorentzian average of width omega / Q_s: the adjoint optimizer's
+            regularisation near a resonance); the normalization E_ref stays real.
     """
 
     def __init__(self, cfg: DeviceConfig, polarization: str, W: float, *, comm=None,
                  cache=None, e_star: float = 1 / 30, segments_per_pixel: int = 1,
-                 port: str = "", goal: str = "drop"):
+                 port: str = "", goal: str = "drop", q_smooth: float | None = None):
         super().__init__(cfg, polarization, W, e_star=e_star, port=port, goal=goal)
         from mpi4py import MPI
 
@@ -119,6 +122,11 @@ class CondensedEvaluator(Evaluator):
                                  "group (Optimization.ranks_per_group = 1)")
         self.mesh_cache = cache
         self.omega = float(omega_hat_from_W(W))
+        self.q_smooth = q_smooth
+        if q_smooth is not None:  # the objective at omega (1 - i / (2 Q_s))
+            if not (np.isfinite(q_smooth) and q_smooth > 0):
+                raise ParameterError(f"q_smooth = {q_smooth!r} must lie in (0, inf)")
+            self.omega = self.omega * (1 - 0.5j / q_smooth)
         self.N = cfg.cavity.N
         self.n_seg = int(segments_per_pixel) * self.N
         t0 = time.perf_counter()
@@ -143,8 +151,11 @@ class CondensedEvaluator(Evaluator):
     def _build_exterior(self) -> None:
         from pncdolfinx.spectrum import harmonic_problem
 
-        empty = replace(self.cfg, cavity=replace(self.cfg.cavity,
-                                                 design=np.zeros((self.N, self.N))))
+        # the empty cell at the boundary's own resolution: the exterior's mesh (its sizing
+        # near the cell) depends on the segments only, not on the design's N, so the stages
+        # of a GA that share the segments share the exterior
+        n = self.n_seg
+        empty = replace(self.cfg, cavity=replace(self.cfg.cavity, N=n, design=np.zeros((n, n))))
         self.ext_layout = replace(device_layout(empty), boundary_segments=self.n_seg)
         name = design_cell(self.cfg)
         self.cell = next(c for c in self.ext_layout.cavities if c.name == name)
@@ -188,7 +199,8 @@ class CondensedEvaluator(Evaluator):
         blob = json.dumps({"layout": self.ext_layout.geometry_key(), "port": self.port.key(),
                            "res": asdict(self.cfg.resolution),
                            "mat": asdict(self.cfg.material), "pml": asdict(self.cfg.pml),
-                           "pol": self.polarization, "W": self.W, "format": _PRECOMPUTE_FORMAT},
+                           "pol": self.polarization, "W": self.W, "format": _PRECOMPUTE_FORMAT,
+                           **({"q_smooth": self.q_smooth} if self.q_smooth else {})},
                           sort_keys=True, default=float)
         return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
@@ -318,8 +330,9 @@ class CondensedEvaluator(Evaluator):
 
     def _outputs(self, u_mon: np.ndarray) -> tuple[float, float]:
         """E (Sigma_out mean flux) and the Gamma_out line flux from the monitor dofs."""
-        e = -0.5 * self.omega * np.imag(np.conj(u_mon) @ (self.B_E @ u_mon)) / self.S_area
-        p = -0.5 * self.omega * np.imag(np.conj(u_mon) @ (self.B_out @ u_mon))
+        w = np.real(self.omega)  # a complex omega (smoothed objective) keeps the real form
+        e = -0.5 * w * np.imag(np.conj(u_mon) @ (self.B_E @ u_mon)) / self.S_area
+        p = -0.5 * w * np.imag(np.conj(u_mon) @ (self.B_out @ u_mon))
         return float(e), float(p)
 
     # ------------------------------------------------------------------ checks

@@ -270,11 +270,12 @@ class PixelEvaluator(CondensedEvaluator):
         cfg, polarization, W, comm, cache, e_star, port, goal: as for the condensed
             evaluator (``cfg.cavity.N`` is the design's N).
         grid: pixels per side of the cavity mesh (a multiple of N; default N).
+        q_smooth: as for the condensed evaluator (complex frequency).
     """
 
     def __init__(self, cfg: DeviceConfig, polarization: str, W: float, *, grid: int | None = None,
                  comm=None, cache=None, e_star: float = 1 / 30, port: str = "",
-                 goal: str = "drop"):
+                 goal: str = "drop", q_smooth: float | None = None):
         N = cfg.cavity.N
         grid = int(grid or N)
         if grid % N or grid % 2:
@@ -282,7 +283,8 @@ class PixelEvaluator(CondensedEvaluator):
                                  f"design's N = {N}")
         self.grid = grid
         super().__init__(cfg, polarization, W, comm=comm, cache=cache, e_star=e_star,
-                         segments_per_pixel=grid // N, port=port, goal=goal)
+                         segments_per_pixel=grid // N, port=port, goal=goal,
+                         q_smooth=q_smooth)
         self.pixels = PixelCell(self.cell.rect, grid, polarization=polarization,
                                 degree=cfg.resolution.degree, lam_hat=cfg.material.lam_hat,
                                 geometry_order=cfg.resolution.geometry_order)

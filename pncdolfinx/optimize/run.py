@@ -61,6 +61,18 @@ class Optimization:
             port, e.g. ``out`` of the drop filter, ``drop`` of the raising filter).
         goal: ``"drop"`` (minimize E/E_ref, a drop filter) or ``"raise"`` (maximize it:
             the fitness is 1 - E/E_ref, a raising filter).
+        method: ``"ga"`` (default) or ``"adjoint"``: the density optimizer with MMA
+            (:mod:`pncdolfinx.optimize.adjoint`) on the pixel evaluator, N x N variables
+            on the grid of the ``grid()`` (2N when ``refine_generations`` > 0).
+        iterations: adjoint iterations (MMA steps) in all.
+        beta_max: final sharpness of the Heaviside projection (continuation 1, 2, 4, ...).
+        filter_radius: density filter radius in units of a (2 e* by default).
+        q_smooth: Q_s of the complex-frequency steps of the adjoint continuation, then
+            the real frequency.
+        start: the adjoint's initial density, uniform (1: the filled cell, whose defect
+            mode is the starting resonance; 0.5: grey).
+        binary_from: from this beta on (real frequency), every iterate's thresholded
+            design is scored too, and the best feasible one is the result.
         population, crossover, mutation, adaptive, elitism, selection, tournament_size,
         crossover_kind, unique, seed: the GA options (:class:`GAOptions`); ``unique``
             compares designs by their filtered pixels, the evaluation cache's key.
@@ -76,6 +88,13 @@ class Optimization:
     ranks_per_group: int = 1
     port: str = ""
     goal: str = "drop"
+    method: str = "ga"
+    iterations: int = 400
+    beta_max: float = 256.0
+    filter_radius: float = 1 / 15
+    q_smooth: tuple = (30.0, 100.0, 1e3, 1e4)
+    start: float = 1.0
+    binary_from: float = 16.0
     population: int = 20
     crossover: float = 0.9
     mutation: float = 0.02
@@ -109,6 +128,24 @@ class Optimization:
                "must be a port name (a string)")
         _check("Optimization", "goal", self.goal, self.goal in ("drop", "raise"),
                "choose 'drop' (minimize E/E_ref) or 'raise' (maximize it)")
+        _check("Optimization", "method", self.method, self.method in ("ga", "adjoint"),
+               "choose 'ga' or 'adjoint'")
+        check_count("Optimization", "iterations", self.iterations, minimum=1)
+        _check("Optimization", "beta_max", self.beta_max, _finite(self.beta_max)
+               and 1 <= self.beta_max <= 1024, "must lie in [1, 1024]")
+        _check("Optimization", "filter_radius", self.filter_radius,
+               _finite(self.filter_radius) and 0 < self.filter_radius < 0.5,
+               "must lie in (0, a/2)")
+        _check("Optimization", "q_smooth", self.q_smooth,
+               isinstance(self.q_smooth, (tuple, list))
+               and all(_finite(q) and q > 0 for q in self.q_smooth),
+               "must be a list of positive quality factors")
+        _check("Optimization", "method", self.method,
+               self.method == "ga" or self.evaluator == "pixel",
+               "the adjoint optimizer runs on the pixel evaluator")
+        _check("Optimization", "start", self.start, _finite(self.start)
+               and 0 <= self.start <= 1, "must lie in [0, 1]")
+        object.__setattr__(self, "q_smooth", tuple(float(q) for q in self.q_smooth))
         self.ga_options(0)  # validates the GA fields
 
     def ga_options(self, stage: int) -> GAOptions:

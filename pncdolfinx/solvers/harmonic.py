@@ -180,9 +180,11 @@ class HarmonicProblem:
 
     # ------------------------------------------------------------------ solves
     def _check_omega(self, omega: float) -> float:
-        if not (np.isfinite(omega) and omega > 0):
+        """A real omega > 0, or a complex one with positive real part (smoothed objectives)."""
+        w = complex(omega)
+        if not (np.isfinite(w) and w.real > 0):
             raise ParameterError(f"frequency omega = {omega!r} must lie in (0, inf)")
-        return float(omega)
+        return w.real if w.imag == 0 else w
 
     def operator(self, omega: float):
         """A(omega) = K - omega^2 M (a new PETSc matrix)."""

@@ -1,0 +1,114 @@
+"""Adjoint density optimizer: exact gradients, no spurious void modes, the map's pieces."""
+
+import numpy as np
+import pytest
+
+from pncdolfinx.optimize.adjoint import AdjointObjective, DensityMap, adjoint_schedule
+from pncdolfinx.optimize.pixels import PixelEvaluator
+from pncdolfinx.params import PML, Cavity, DeviceConfig, Resolution, Waveguide
+
+W = {"sh": 0.5958, "inplane": 0.5243}
+
+
+def cfg(N, h=0.2):
+    return DeviceConfig(waveguide=Waveguide(n_cols=9, n_rows=3), cavity=Cavity(N=N, H=1),
+                        pml=PML(left=6, right=6, bottom=1, top=1),
+                        resolution=Resolution(h_bulk=h))
+
+
+@pytest.mark.parametrize("q", [None, 300.0])
+@pytest.mark.parametrize("pol", ["sh", "inplane"])
+def test_gradient_matches_central_differences(pol, q, mesh_cache):
+    """dJ/dx from one adjoint solve against central differences on random grey designs."""
+    N = 6
+    ev = PixelEvaluator(cfg(N), pol, W[pol], grid=2 * N, cache=mesh_cache, q_smooth=q)
+    f = AdjointObjective(ev)
+    dmap = DensityMap(N, 2 * N, filter_radius=1 / 6)
+    rng = np.random.default_rng(4)
+    beta = 4.0
+
+    def J(x):
+        return f(*dmap.weights(x, beta))[0]
+
+    for _ in range(2):
+        x = rng.uniform(0.2, 0.8, dmap.n)
+        J0, gk, gm = f(*dmap.weights(x, beta))
+        g = dmap.gradient(x, beta, gk, gm)
+        d = rng.standard_normal(dmap.n)
+        h = 1e-4
+        fd = (J(x + h * d) - J(x - h * d)) / (2 * h)
+        assert g @ d == pytest.approx(fd, rel=1e-5), (g @ d, fd)
+        assert 0 < J0 < 2
+
+
+def test_void_cell_has_the_empty_cells_spectrum(mesh_cache):
+    """rho = 0 everywhere (the ersatz void) transmits like the cell with no material."""
+    N = 6
+    dmap = DensityMap(N, N, filter_radius=1 / 6)
+    x = np.zeros(dmap.n)
+    for Wt in np.linspace(0.57, 0.63, 5):
+        ev = PixelEvaluator(cfg(N), "sh", Wt, grid=N, cache=mesh_cache)
+        wk, wm = dmap.weights(x, 64.0)
+        J_void = AdjointObjective(ev)(wk, wm)[0]
+        J_empty = ev.evaluate(np.zeros((N, N), dtype=np.int8)).fitness
+        assert J_void == pytest.approx(J_empty, abs=1e-3), Wt
+
+
+def test_density_map_pieces():
+    dmap = DensityMap(8, 16, filter_radius=0.2)
+    x = np.random.default_rng(0).random(dmap.n)
+    rho, _ = dmap.projected(x, 8.0)
+    r = rho.reshape(8, 8)
+    assert np.allclose(r, r.T) and np.allclose(r, r[::-1]) and np.allclose(r, r[:, ::-1])
+    assert np.allclose(dmap.F @ np.ones(64), 1.0)  # a filter keeps a uniform density
+    wk, wm = dmap.weights(x, 8.0)
+    assert (wk >= wm).all()  # never slower than the solid: no slow grey material
+    assert dmap.grayness(np.ones(dmap.n), 64.0) < 1e-6
+    sched = adjoint_schedule(64, (1e3, 1e4))
+    assert [b for b, _ in sched] == [1, 2, 4, 8, 16, 32, 64]
+    assert sched[0][1] == 1e3 and sched[-1][1] is None
+
+
+def test_adjoint_run_through_the_cli_lowers_the_objective_and_resumes(tmp_path, mesh_cache):
+    import json
+
+    from pncdolfinx.cli import main
+
+    cfg_file = tmp_path / "a.toml"
+    cfg_file.write_text("""
+[waveguide]
+n_rows = 3
+n_cols = 9
+[cavity]
+N = 6
+H = 1
+[pml]
+left = 6
+right = 6
+bottom = 1
+top = 1
+[resolution]
+h_bulk = 0.2
+[optimize]
+W = 0.5958
+N = 6
+refine_generations = 0
+method = "adjoint"
+iterations = 24
+beta_max = 8
+q_smooth = [300.0]
+filter_radius = 0.17
+""")
+    out = tmp_path / "out"
+    argv = ["optimize", str(cfg_file), "-o", str(out), "--cache", str(mesh_cache),
+            "--no-spectrum"]
+    assert main(argv) == 0
+    hist = json.loads((out / "adjoint_history.json").read_text())
+    assert len(hist) <= 24
+    real = [h["J"] for h in hist if h["q_smooth"] is None]
+    assert min(real) < real[0]  # MMA lowers E/E_ref at the real frequency
+    res = json.loads((out / "result.json").read_text())
+    assert 0 <= res["best_fitness"] < 1.5
+    assert (out / "history.png").stat().st_size > 5000
+    assert main(argv) == 2  # a second run into the same folder is refused
+    assert main([*argv, "--resume"]) == 0  # a finished run resumes to its end
