@@ -20,6 +20,7 @@ dependencies:
   - scipy
   - matplotlib
   - pyvista
+  - nlopt
   - pytest
   - ruff
   - pyyaml

@@ -80,7 +80,7 @@ def test_adjoint_run_through_the_cli_lowers_the_objective_and_resumes(tmp_path, 
 n_rows = 3
 n_cols = 9
 [cavity]
-N = 6
+N = 30
 H = 1
 [pml]
 left = 6
@@ -90,25 +90,28 @@ top = 1
 [resolution]
 h_bulk = 0.2
 [optimize]
-W = 0.5958
-N = 6
+W = 0.6263142
+N = 30
 refine_generations = 0
 method = "adjoint"
-iterations = 24
-beta_max = 8
-q_smooth = [300.0]
-filter_radius = 0.17
+iterations = 100
+beta_max = 64
+q_smooth = [30.0, 100.0, 1000.0]
+filter_radius = 0.0667
 """)
     out = tmp_path / "out"
     argv = ["optimize", str(cfg_file), "-o", str(out), "--cache", str(mesh_cache),
             "--no-spectrum"]
     assert main(argv) == 0
     hist = json.loads((out / "adjoint_history.json").read_text())
-    assert len(hist) <= 24
-    real = [h["J"] for h in hist if h["q_smooth"] is None]
-    assert min(real) < real[0]  # MMA lowers E/E_ref at the real frequency
+    assert len(hist) <= 100
+    # from the filled cell (its defect mode near W = 0.596) MMA moves a resonance onto the
+    # target 0.6263: the smoothed and the real-frequency objectives fall well below 1
+    assert min(h["J"] for h in hist if h["q_smooth"] is None) < 0.3
     res = json.loads((out / "result.json").read_text())
-    assert 0 <= res["best_fitness"] < 1.5
+    scored = [h["J_binary"] for h in hist if "J_binary" in h]
+    assert res["best_fitness"] == pytest.approx(min(scored))  # the best binary design seen
+    assert res["best_fitness"] < 0.9
     assert (out / "history.png").stat().st_size > 5000
     assert main(argv) == 2  # a second run into the same folder is refused
     assert main([*argv, "--resume"]) == 0  # a finished run resumes to its end
