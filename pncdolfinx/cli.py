@@ -369,8 +369,50 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except (ParameterError, MeshingError, ModeNotFoundError, CheckpointError) as e:
-        print(f"pnc {args.command}: error: {e}", file=sys.stderr, flush=True)
+        _fail(args.command, f"error: {e}", 2)
         return 2
+    except (OSError, UnicodeDecodeError) as e:  # a file that cannot be read or written
+        where = f" ({e.filename})" if getattr(e, "filename", None) else ""
+        _fail(args.command, f"error: {e.strerror or e}{where}"
+              if isinstance(e, OSError) else f"error: {e}", 2)
+        return 2
+    except Exception:
+        import traceback
+
+        world = _world()
+        if world is None or world.size == 1:
+            raise
+        traceback.print_exc()
+        _fail(args.command, "error: an unexpected failure (traceback above)", 1)
+        return 1
+
+
+def _world():
+    """MPI's world communicator when MPI is running, else None."""
+    if "mpi4py.MPI" not in sys.modules:
+        return None
+    from mpi4py import MPI
+
+    return MPI.COMM_WORLD if MPI.Is_initialized() and not MPI.Is_finalized() else None
+
+
+def _fail(command: str, message: str, code: int) -> None:
+    """Print the one-line error once and end every rank of an MPI run.
+
+    An error raised on one rank only (a bad output path seen by rank 0, a corrupt log)
+    would leave the others waiting in a collective for ever: the run is aborted instead.
+    Rank 0 prints; another rank prints only when it is still alive after a moment (so the
+    error was its alone).
+    """
+    world = _world()
+    if world is None or world.size == 1:
+        print(f"pnc {command}: {message}", file=sys.stderr, flush=True)
+        return
+    if world.rank != 0:
+        time.sleep(1.0)
+    print(f"pnc {command}: {message}" + (f" [rank {world.rank}]" if world.rank else ""),
+          file=sys.stderr, flush=True)
+    world.Abort(code)
 
 
 if __name__ == "__main__":

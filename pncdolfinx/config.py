@@ -98,6 +98,18 @@ class ConfigError(ParameterError):
     """A configuration file is malformed; the message names the file, table and key."""
 
 
+def _checked_design(d: np.ndarray, path: Path) -> np.ndarray:
+    """A loaded design array, checked before any cast: 2D, square, every entry 0 or 1."""
+    if d.dtype.kind not in "biuf" or d.ndim != 2 or d.shape[0] != d.shape[1]:
+        raise ConfigError(f"[cavity] design file {path}: expected a square 2D array of 0/1, "
+                          f"got dtype {d.dtype} and shape {d.shape}")
+    if not np.isin(d, (0, 1)).all():
+        bad = d[~np.isin(d, (0, 1))].ravel()[:3]
+        raise ConfigError(f"[cavity] design file {path}: entries must be 0 (vacuum) or 1 "
+                          f"(solid), found {', '.join(f'{v:g}' for v in bad)}")
+    return d.astype(np.int8)
+
+
 def parse_design(value, N: int, base_dir: Path | None = None) -> np.ndarray:
     """Turn the ``design`` entry of a ``[cavity]`` table into an N x N 0/1 array.
 
@@ -125,10 +137,22 @@ def parse_design(value, N: int, base_dir: Path | None = None) -> np.ndarray:
         if not path.exists():
             raise ConfigError(f"[cavity] design = {value!r}: neither 'solid', 'vacuum', "
                               f"'checkerboard' nor an existing file ({path})")
+        if not path.is_file():
+            raise ConfigError(f"[cavity] design = {value!r}: {path} is not a file")
         if path.suffix == ".npy":
-            return np.load(path).astype(np.int8)  # stored with row 0 at the bottom
+            try:
+                d = np.load(path, allow_pickle=False)  # stored with row 0 at the bottom
+            except (OSError, ValueError, EOFError) as e:
+                raise ConfigError(f"[cavity] design file {path} is not a readable .npy "
+                                  f"array ({e})") from e
+            return _checked_design(d, path)
+        try:
+            text = path.read_text()
+        except (OSError, UnicodeDecodeError) as e:
+            raise ConfigError(f"[cavity] design file {path} is not a text file of 0/1 rows "
+                              f"({e})") from e
         rows = [ln.split() if " " in ln.strip() else list(ln.strip())
-                for ln in path.read_text().splitlines() if ln.strip()]
+                for ln in text.splitlines() if ln.strip()]
         value = rows
     if isinstance(value, list):
         try:

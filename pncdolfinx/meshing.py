@@ -499,12 +499,31 @@ def mesh_file(layout: Layout, resolution: Resolution, comm, *, cache: str | os.P
     return path, info
 
 
+def _file_sha256(path) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
 def _build_file(layout: Layout, resolution: Resolution, path: Path, verbose: bool) -> dict:
     stats_path = path.with_suffix(".json")
     if path.exists() and stats_path.exists():
-        info = json.loads(stats_path.read_text())
-        info["cached"] = True
-        return info
+        try:
+            info = json.loads(stats_path.read_text())
+            ok = isinstance(info, dict) and info.get("sha256") == _file_sha256(path)
+        except (OSError, ValueError):
+            ok = False
+        if ok:
+            info["cached"] = True
+            return info
+        import warnings
+
+        warnings.warn(f"mesh cache entry {path} does not match its checksum (corrupt or "
+                      "from an older version); meshing it again", stacklevel=2)
     path.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     with _gmsh_session(verbose) as gmsh:
@@ -519,8 +538,12 @@ def _build_file(layout: Layout, resolution: Resolution, path: Path, verbose: boo
         os.close(fd)
         gmsh.option.setNumber("Mesh.Binary", 1)
         gmsh.write(tmp)
+    info["sha256"] = _file_sha256(tmp)
     os.replace(tmp, path)  # atomic: a crash never leaves a half-written cache entry
-    stats_path.write_text(json.dumps(info, indent=1))
+    fd, tmp_json = tempfile.mkstemp(suffix=".json", dir=path.parent)
+    with os.fdopen(fd, "w") as f:
+        f.write(json.dumps(info, indent=1))
+    os.replace(tmp_json, stats_path)
     info["cached"] = False
     return info
 

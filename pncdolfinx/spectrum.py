@@ -342,7 +342,8 @@ def _load_points(path: Path | None, key: str) -> list[dict]:
             rec = json.loads(line)
         except json.JSONDecodeError:  # a line cut by a crash: drop it
             continue
-        if rec.get("key") == key:
+        if (isinstance(rec, dict) and rec.get("key") == key and isinstance(rec.get("point"), dict)
+                and isinstance(rec["point"].get("W"), float)):
             pts.append(rec["point"])
     return pts
 
@@ -375,6 +376,9 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
     record = Path(outdir) / "points.jsonl" if outdir is not None else None
     points = _load_points(record, key) if comm.rank == 0 else []
     points = comm.bcast(points, root=0)
+    # a point depends on the model only (the key), but this spectrum is the sweep's range:
+    # points of another run's range in the same folder are kept on file, not used here
+    points = [p for p in points if sweep.W_min <= p["W"] <= sweep.W_max]
     done = {round(p["W"], 12) for p in points}
     if points and progress:
         progress(f"resuming: {len(points)} frequencies already solved")

@@ -68,7 +68,7 @@ def design_cell(cfg: DeviceConfig) -> str:
     return names[0]
 
 
-_PRECOMPUTE_FORMAT = 1
+_PRECOMPUTE_FORMAT = 2  # 2: with a checksum
 
 
 def _to_scipy(A) -> sp.csr_matrix:
@@ -135,8 +135,7 @@ class CondensedEvaluator(Evaluator):
         folder = cache_dir(cache)
         folder.mkdir(parents=True, exist_ok=True)
         path = folder / f"condensed-{self._key()}.npz"
-        if path.exists():
-            self._load(path)
+        if path.exists() and self._load(path):
             self.precompute_info = {"cached": True}
         else:
             self._precompute()
@@ -245,14 +244,46 @@ class CondensedEvaluator(Evaluator):
         ksp.destroy()
         M.destroy()
 
+    _ARRAYS = ("S", "g", "u0_mon", "X_mon")
+
+    def _checksum(self, arrays) -> str:
+        h = hashlib.sha256()
+        for a in arrays:
+            h.update(np.ascontiguousarray(a).tobytes())
+        return h.hexdigest()
+
     def _save(self, path: Path) -> None:
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez(tmp, S=self.S, g=self.g, u0_mon=self.u0_mon, X_mon=self.X_mon)
+        """Write the precomputation atomically under a name unique to this process.
+
+        Evaluation groups of one run may compute the same entry at once; each writes its
+        own temporary file and renames it, so the last rename wins with a complete file.
+        """
+        import os
+        import socket
+
+        arrays = [getattr(self, k) for k in self._ARRAYS]
+        tmp = path.with_name(f"{path.stem}.{socket.gethostname()}-{os.getpid()}.tmp.npz")
+        np.savez(tmp, **dict(zip(self._ARRAYS, arrays, strict=True)),
+                 checksum=self._checksum(arrays))
         tmp.replace(path)
 
-    def _load(self, path: Path) -> None:
-        d = np.load(path)
-        self.S, self.g, self.u0_mon, self.X_mon = d["S"], d["g"], d["u0_mon"], d["X_mon"]
+    def _load(self, path: Path) -> bool:
+        """Read a cached precomputation; False (and a warning) when it is corrupt."""
+        import warnings
+        import zipfile
+
+        try:
+            with np.load(path, allow_pickle=False) as d:
+                arrays = [d[k] for k in self._ARRAYS]
+                ok = str(d["checksum"]) == self._checksum(arrays)
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
+            ok, arrays = False, str(e)
+        if not ok:
+            warnings.warn(f"condensed cache {path} is corrupt or incomplete; rebuilding it",
+                          stacklevel=3)
+            return False
+        self.S, self.g, self.u0_mon, self.X_mon = arrays
+        return True
 
     # ------------------------------------------------------------------ candidates
     def _cavity_system(self, design: np.ndarray):
