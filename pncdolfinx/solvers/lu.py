@@ -86,9 +86,14 @@ class PatternLU:
             self.A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
             self.A.setOption(PETSc.Mat.Option.SYMMETRY_ETERNAL, True)
         self.ksp = mumps_ksp(PETSc.KSP().create(PETSc.COMM_SELF), operator=self.A)
+        pc = self.ksp.getPC()
         if symmetric:
-            self.ksp.getPC().setType(PETSc.PC.Type.CHOLESKY)
-            self.ksp.getPC().setFactorSolverType("mumps")
+            pc.setType(PETSc.PC.Type.CHOLESKY)
+            pc.setFactorSolverType("mumps")
+        pc.setFactorSetUpSolverType()
+        # approximate minimum degree: on the bordered cavity systems (a 2D mesh plus one
+        # dense block) faster than MUMPS's default ordering here
+        pc.getFactorMatrix().setMumpsIcntl(7, 0)
         self.x, self.b = self.A.createVecRight(), self.A.createVecLeft()
         self.factored = False
 
