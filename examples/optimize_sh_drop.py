@@ -1,7 +1,7 @@
 """GA optimization of an SH drop filter at the paper's W = 0.6263142, H = 2a (Fig. 3b).
 
 Runs the configuration ``examples/optimize_sh_drop.toml`` (the paper's 21a x 14.7a device,
-20 individuals, 30 x 30 for 500 generations then 60 x 60 for 300, condensed evaluator)
+20 individuals, 30 x 30 for 500 generations then 60 x 60 for 300, pixel evaluator)
 through the same driver as ``pnc optimize`` (resumable: rerun with ``--resume`` after an
 interruption), then reports the drop efficiency and Q of the optimized cavity from its
 spectrum on the optimizer's mesh (and on the remeshed device, ``remeshed/``). On 2 cores

@@ -138,6 +138,14 @@ def cmd_spectrum(args) -> int:
         _say(comm, f"  worst PML power reflection {worst:.2e} "
                    f"({'OK' if worst < 0.01 else 'ABOVE 1%'}); wrote {out}/pml_check.json")
         return 0
+    from pncdolfinx.resonance import gap_warning
+    from pncdolfinx.spectrum import check_resolution
+
+    check_resolution(cfg, sweep.W_max, force=args.force)
+    warn = gap_warning(cfg, sweep.polarization, sweep.W_min, sweep.W_max, comm=comm,
+                       cache=args.cache)
+    if warn:
+        _say(comm, warn)
     _say(comm, f"spectrum of {cfg.device}, {sweep.polarization}, W in "
                f"[{sweep.W_min}, {sweep.W_max}], at most {sweep.max_solves} frequencies")
     from pncdolfinx.spectrum import DeviceModel
@@ -260,7 +268,14 @@ def cmd_optimize(args) -> int:
         opt = dataclasses.replace(opt, generations=args.generations)
     if args.evaluator is not None:
         opt = dataclasses.replace(opt, evaluator=args.evaluator)
+    from pncdolfinx.resonance import gap_warning
+    from pncdolfinx.spectrum import check_resolution
+
+    check_resolution(cfg, opt.W, force=args.force)
     out = _outdir(args, comm)
+    warn = gap_warning(cfg, opt.polarization, opt.W, opt.W, comm=comm, cache=args.cache)
+    if warn:
+        _say(comm, warn)
     if opt.method == "adjoint":
         _say(comm, f"optimizing the {cfg.device} cavity by adjoint gradients and MMA "
                    f"({opt.polarization}, W = {opt.W}, {opt.N}x{opt.N} densities on the "
@@ -336,6 +351,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--check-pml", action="store_true",
                    help="measure the PML reflection of the straight guide instead")
     s.add_argument("--no-field", action="store_true", help="skip the field picture")
+    s.add_argument("--force", action="store_true",
+                   help="run even below 6 elements per shear wavelength")
     s.set_defaults(func=cmd_spectrum)
     md = sub.add_parser("mode", help="complex-frequency cavity modes, Q and mode pictures")
     md.add_argument("config", help="TOML config file (device tables and [mode])")
@@ -350,6 +367,8 @@ def _parser() -> argparse.ArgumentParser:
     op.add_argument("--generations", type=int, help="override [optimize] generations")
     op.add_argument("--evaluator", choices=("pixel", "condensed", "full"),
                     help="override [optimize] evaluator (default pixel)")
+    op.add_argument("--force", action="store_true",
+                    help="run even below 6 elements per shear wavelength")
     op.add_argument("--no-spectrum", action="store_true",
                     help="skip the spectrum and field of the final design")
     op.set_defaults(func=cmd_optimize)

@@ -20,7 +20,7 @@ import numpy as np
 from pncdolfinx.geometry.devices import device_layout
 from pncdolfinx.params import Bands, DeviceConfig, ModeSearch, ParameterError
 
-__all__ = ["ModeResult", "check_in_gap", "find_modes", "save_field"]
+__all__ = ["ModeResult", "check_in_gap", "find_modes", "gap_warning", "save_field"]
 
 
 def check_in_gap(cfg: DeviceConfig, polarization: str, W: float, *, comm=None, cache=None):
@@ -44,6 +44,26 @@ def check_in_gap(cfg: DeviceConfig, polarization: str, W: float, *, comm=None, c
     raise ParameterError(f"target W = {W} lies outside the complete {polarization} band gaps "
                          f"of the lattice (r/a = {cfg.lattice.r_over_a}: {gaps}); no cavity "
                          "mode can be confined there")
+
+
+def gap_warning(cfg: DeviceConfig, polarization: str, W_lo: float, W_hi: float, *,
+                comm=None, cache=None) -> str | None:
+    """A warning when [W_lo, W_hi] is not inside one complete gap of the lattice, else None.
+
+    Outside the gaps the guide is not confined by the crystal: transmission, drop
+    efficiency and Q computed there mean little (T may exceed 1, the PML sees bulk waves).
+    """
+    from mpi4py import MPI
+
+    try:
+        check_in_gap(cfg, polarization, W_lo, comm=comm or MPI.COMM_WORLD, cache=cache)
+        g = check_in_gap(cfg, polarization, W_hi, comm=comm or MPI.COMM_WORLD, cache=cache)
+    except ParameterError as e:
+        return f"warning: {e}"
+    if not g.contains(W_lo):
+        return (f"warning: W = {W_lo} ... {W_hi} spans more than one {polarization} band gap "
+                "of the lattice (bulk bands in between)")
+    return None
 
 
 def _edge_points(rect, n: int = 31) -> np.ndarray:

@@ -26,11 +26,13 @@ from pncdolfinx.geometry.devices import device_layout, family_of, normalization_
 from pncdolfinx.params import DeviceConfig, Sweep, omega_hat_from_W
 
 __all__ = [
+    "MIN_ELEMENTS_PER_WAVELENGTH",
     "DeviceModel",
     "PMLCheck",
     "PowerBalance",
     "Spectrum",
     "check_pml",
+    "check_resolution",
     "compute_spectrum",
     "eigen_estimates",
     "harmonic_problem",
@@ -38,6 +40,26 @@ __all__ = [
     "power_balance",
     "reference_problem",
 ]
+
+MIN_ELEMENTS_PER_WAVELENGTH = 6.0
+
+
+def check_resolution(cfg: DeviceConfig, W_max: float, *, force: bool = False) -> float:
+    """Elements per shear wavelength at W_max; an error below 6 unless ``force``.
+
+    The shear wave is the slowest of the solid, lambda_t = a / W, so h_bulk = 0.1 a holds
+    10 / W elements per wavelength (16 at W = 0.63).
+    """
+    from pncdolfinx.validation import ParameterError
+
+    per = 1.0 / (W_max * cfg.resolution.h_bulk)
+    if per < MIN_ELEMENTS_PER_WAVELENGTH and not force:
+        h = 1.0 / (W_max * MIN_ELEMENTS_PER_WAVELENGTH)
+        raise ParameterError(f"Resolution.h_bulk = {cfg.resolution.h_bulk:g} a gives "
+                             f"{per:.1f} elements per shear wavelength at W = {W_max:g} "
+                             f"(need >= {MIN_ELEMENTS_PER_WAVELENGTH:g}): set h_bulk <= "
+                             f"{h:.3g}, lower W, or pass --force")
+    return per
 
 
 class DeviceModel:

@@ -127,3 +127,22 @@ def test_error_on_one_rank_ends_the_mpi_run(tmp_path):
     assert proc.returncode != 0
     assert proc.stderr.count("pnc mesh: error:") == 1, proc.stderr
     assert "a_file" in proc.stderr
+
+
+def test_too_coarse_a_mesh_for_the_frequency_is_refused(tmp_path, capsys):
+    cfg = tmp_path / "w.toml"
+    cfg.write_text(SMALL.read_text() + "\n[spectrum]\nW_min = 2.9\nW_max = 3.0\n")
+    assert main(["spectrum", str(cfg), "-o", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "elements per shear wavelength at W = 3" in err and "h_bulk" in err
+    assert not (tmp_path / "o" / "points.jsonl").exists()
+
+
+def test_frequencies_outside_the_gap_are_warned(tmp_path, capsys, mesh_cache):
+    from pncdolfinx.config import load_config
+    from pncdolfinx.resonance import gap_warning
+
+    cfg = load_config(SMALL)
+    assert gap_warning(cfg, "sh", 0.60, 0.62, cache=mesh_cache) is None
+    warn = gap_warning(cfg, "sh", 0.30, 0.31, cache=mesh_cache)
+    assert warn.startswith("warning:") and "outside the complete sh band gaps" in warn
