@@ -214,34 +214,62 @@ def cmd_plot(args) -> int:
     if not folder.is_dir():
         raise ParameterError(f"result folder {folder} does not exist")
     made = []
+
+    def load_json(name):
+        try:
+            data = json.loads((folder / name).read_text())
+        except (ValueError, UnicodeDecodeError) as e:
+            raise ParameterError(f"{folder / name} is not valid JSON ({e})") from e
+        if not isinstance(data, (dict, list)):
+            raise ParameterError(f"{folder / name} does not hold a saved result")
+        return data
+
+    def guarded(name, draw):
+        try:
+            made.append(draw())
+        except ParameterError:
+            raise
+        except (KeyError, ValueError, TypeError, IndexError, AttributeError) as e:
+            raise ParameterError(f"{folder / name} is incomplete or not a pncdolfinx result "
+                                 f"({type(e).__name__}: {e}); rerun the command that wrote "
+                                 "it") from e
+
+    def load_npz(name):
+        try:
+            return dict(np.load(folder / name, allow_pickle=False))
+        except (OSError, ValueError, EOFError) as e:
+            raise ParameterError(f"{folder / name} is not a readable .npz ({e})") from e
     if (folder / "mesh.json").exists() and (folder / "mesh.msh").exists():
         from pncdolfinx.geometry.layouts import layout_from_key
 
-        summary = json.loads((folder / "mesh.json").read_text())
-        layout = layout_from_key(summary["layout_key"])
-        made.append(viz.plot_mesh(folder / "mesh.msh", layout, folder / "mesh.png"))
+        summary = load_json("mesh.json")
+        guarded("mesh.json", lambda: viz.plot_mesh(
+            folder / "mesh.msh", layout_from_key(summary["layout_key"]), folder / "mesh.png"))
     if (folder / "bands.json").exists():
-        made.append(viz.plot_bands(json.loads((folder / "bands.json").read_text()),
-                                   folder / "bands.png"))
+        data = load_json("bands.json")
+        guarded("bands.json", lambda: viz.plot_bands(data, folder / "bands.png"))
     if (folder / "spectrum.json").exists():
-        made.append(viz.plot_spectrum(json.loads((folder / "spectrum.json").read_text()),
-                                      folder / "spectrum.png"))
+        data = load_json("spectrum.json")
+        guarded("spectrum.json", lambda: viz.plot_spectrum(data, folder / "spectrum.png"))
     if (folder / "history.json").exists():
-        made.append(viz.plot_history(json.loads((folder / "history.json").read_text()),
-                                     folder / "history.png"))
+        data = load_json("history.json")
+        guarded("history.json", lambda: viz.plot_history(data, folder / "history.png"))
     if (folder / "adjoint_history.json").exists():
-        made.append(viz.plot_adjoint_history(
-            json.loads((folder / "adjoint_history.json").read_text()), folder / "history.png"))
+        data = load_json("adjoint_history.json")
+        guarded("adjoint_history.json",
+                lambda: viz.plot_adjoint_history(data, folder / "history.png"))
     if (folder / "best_design.npz").exists():
-        d = np.load(folder / "best_design.npz")
-        made.append(viz.plot_design(d["design"], folder / "best_design.png",
-                                    title=f"best design, E/E_ref = {float(d['fitness']):.4g}"))
+        d = load_npz("best_design.npz")
+        guarded("best_design.npz", lambda: viz.plot_design(
+            d["design"], folder / "best_design.png",
+            title=f"best design, E/E_ref = {float(d['fitness']):.4g}"))
     for stem in ("field", "mode_field"):
         if (folder / f"{stem}.npz").exists():
-            d = np.load(folder / f"{stem}.npz")
-            zoom = tuple(d["zoom"]) if d["zoom"].size else None
-            made.append(viz.plot_field(d, folder / f"{stem}.png", title=str(d["title"]),
-                                       zoom=zoom, outlines=[tuple(r) for r in d["outlines"]]))
+            d = load_npz(f"{stem}.npz")
+            guarded(f"{stem}.npz", lambda d=d, stem=stem: viz.plot_field(
+                d, folder / f"{stem}.png", title=str(d["title"]),
+                zoom=tuple(d["zoom"]) if d["zoom"].size else None,
+                outlines=[tuple(r) for r in d["outlines"]]))
     if not made:
         raise ParameterError(f"{folder} holds no saved results (mesh.json, bands.json, "
                              "spectrum.json, history.json, best_design.npz, field.npz, "
@@ -263,6 +291,9 @@ def cmd_optimize(args) -> int:
 
     comm = _comm()
     cfg = load_config(args.config)
+    from pncdolfinx.optimize.condensed import design_cell
+
+    design_cell(cfg)  # a device without a design cell is refused here, by name
     opt = load_study(args.config, "optimize")
     if args.generations is not None:
         opt = dataclasses.replace(opt, generations=args.generations)

@@ -65,6 +65,7 @@ def mesh_key(layout: Layout, resolution: Resolution) -> str:
 
     res = asdict(resolution)
     res.pop("degree")  # the FE degree does not change the mesh
+    res.pop("max_cells")  # a limit, not a mesh setting
     blob = json.dumps({"layout": layout.geometry_key(), "resolution": res, "format": MESH_FORMAT,
                        "gmsh": gmsh.__version__}, sort_keys=True, default=float)
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
@@ -472,6 +473,17 @@ def _quality() -> dict[str, float]:
     return out
 
 
+def estimated_cells(layout: Layout, resolution: Resolution) -> float:
+    """A quick lower estimate of a mesh's triangle count, before gmsh runs.
+
+    Equilateral triangles of side h_bulk fill the box. The refinement at the ligaments adds
+    40% (h_bulk = 0.1a, the paper's device) to 240% (h_bulk = 0.15a, a small one): enough
+    to refuse an h_bulk that would mesh for hours.
+    """
+    b = layout.box
+    return (b.x1 - b.x0) * (b.y1 - b.y0) / (0.433 * resolution.h_bulk**2)
+
+
 def mesh_file(layout: Layout, resolution: Resolution, comm, *, cache: str | os.PathLike |
               None = None, verbose: bool = False) -> tuple[Path, dict]:
     """Path of the cached ``.msh`` of ``layout`` (built on rank 0 when missing).
@@ -485,6 +497,12 @@ def mesh_file(layout: Layout, resolution: Resolution, comm, *, cache: str | os.P
     """
     folder = cache_dir(cache)
     path = folder / f"{layout.name}-{mesh_key(layout, resolution)}.msh"
+    estimate = estimated_cells(layout, resolution)
+    if estimate > resolution.max_cells and not path.exists():
+        raise MeshingError(f"{layout.name}: Resolution.h_bulk = {resolution.h_bulk:g} a would "
+                           f"make about {estimate:.2g} triangles (limit Resolution.max_cells "
+                           f"= {resolution.max_cells:.2g}): raise h_bulk, or raise max_cells "
+                           "if the machine can take it")
     info: dict | str | None = None
     if comm.rank == 0:
         try:

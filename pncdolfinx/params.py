@@ -351,6 +351,7 @@ class Resolution:
             whichever is smaller.
         degree: Lagrange degree of the displacement field.
         geometry_order: polynomial order of the mesh geometry (2 = curved hole boundaries).
+        max_cells: refuse to mesh when the estimated triangle count exceeds this.
     """
 
     h_bulk: float = 0.1
@@ -358,6 +359,7 @@ class Resolution:
     h_cavity: float | None = None
     degree: int = 2
     geometry_order: int = 2
+    max_cells: int = 5_000_000
 
     def __post_init__(self):
         _check("Resolution", "h_bulk", self.h_bulk,
@@ -371,6 +373,7 @@ class Resolution:
                "Lagrange degree must be 1, 2, 3 or 4")
         _check("Resolution", "geometry_order", self.geometry_order,
                self.geometry_order in (1, 2), "geometry order must be 1 or 2")
+        _count("Resolution", "max_cells", self.max_cells, minimum=1)
 
     def ligament_size(self, lattice: Lattice) -> float:
         """Element size at the ligaments of ``lattice``."""

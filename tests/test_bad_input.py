@@ -146,3 +146,88 @@ def test_frequencies_outside_the_gap_are_warned(tmp_path, capsys, mesh_cache):
     assert gap_warning(cfg, "sh", 0.60, 0.62, cache=mesh_cache) is None
     warn = gap_warning(cfg, "sh", 0.30, 0.31, cache=mesh_cache)
     assert warn.startswith("warning:") and "outside the complete sh band gaps" in warn
+
+
+def test_more_generations_extend_a_run_on_resume(tmp_path):
+    from pncdolfinx.config import load_config
+    from pncdolfinx.optimize.run import Optimization, run_key
+
+    cfg = load_config(SMALL)
+    a = Optimization(N=6, generations=3)
+    assert run_key(cfg, a) == run_key(cfg, Optimization(N=6, generations=30,
+                                                        refine_generations=7))
+    assert run_key(cfg, a) != run_key(cfg, Optimization(N=6, generations=3, W=0.61))
+    assert run_key(cfg, a) != run_key(cfg, Optimization(N=6, generations=3, seed=4))
+
+
+@pytest.mark.parametrize("content", ["{", "{}", "[1, 2]", '{"W": [1], "T": "x"}', "7"])
+def test_pnc_plot_on_broken_results_is_one_line(tmp_path, capsys, content):
+    (tmp_path / "spectrum.json").write_text(content)
+    assert main(["plot", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "spectrum.json" in err and "Traceback" not in err
+
+
+def test_pnc_plot_on_an_object_npz_is_one_line(tmp_path, capsys):
+    np.savez(tmp_path / "best_design.npz", design=np.array([{"a": 1}], dtype=object),
+             fitness=0.5)
+    assert main(["plot", str(tmp_path)]) == 2
+    assert "best_design.npz" in capsys.readouterr().err
+
+
+def test_optimizing_a_device_without_a_design_cell_is_refused(tmp_path, capsys):
+    cfg = tmp_path / "w.toml"
+    cfg.write_text('device = "waveguide_supercell"\n[optimize]\nW = 0.6\nN = 8\n')
+    assert main(["optimize", str(cfg), "-o", str(tmp_path / "o")]) == 2
+    assert "no design cell to optimize" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command, text, match", [
+    ("mesh", b"\xff\xfe[lattice]\n", "utf-8"),
+    ("mesh", b"[lattice\nr_over_a = 0.4\n", "TOML"),
+    ("optimize", b"[optimize]\nN = [1, 2]\n", "Optimization.N"),
+    ("optimize", b"[optimize]\nmethod = 'newton'\n", "Optimization.method"),
+    ("optimize", b"[optimize]\nq_smooth = [-1.0]\n", "Optimization.q_smooth"),
+    ("spectrum", b"[spectrum]\nn_points = 2.5\n", "Sweep.n_points"),
+    ("mesh", b"[resolution]\nh_bulk = -1\n", "Resolution.h_bulk"),
+    ("mesh", b"[pml]\norder = 0\n", "PML.order"),
+    ("mesh", b"[material]\nrho = 0\n", "Material.rho"),
+    ("mesh", b"[cavity]\nN = 7\n", "Cavity.N"),
+    ("mesh", b"[waveguide]\nw = -1.0\n", "Waveguide.w"),
+    ("mesh", b"[nonsense]\na = 1\n", "nonsense"),
+])
+def test_bad_configs_are_one_line(tmp_path, capsys, command, text, match):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_bytes(text)
+    assert main([command, str(cfg), "-o", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert match.lower() in err.lower() and "Traceback" not in err, err
+
+
+def test_config_that_is_a_directory_is_one_line(tmp_path, capsys):
+    (tmp_path / "d.toml").mkdir()
+    assert main(["mesh", str(tmp_path / "d.toml"), "-o", str(tmp_path / "o")]) == 2
+    assert "d.toml" in capsys.readouterr().err
+
+
+def test_a_mesh_far_too_fine_is_refused_before_gmsh_runs(tmp_path, capsys):
+    cfg = tmp_path / "fine.toml"
+    cfg.write_text(SMALL.read_text().replace("h_bulk = 0.15", "h_bulk = 0.0001"))
+    assert main(["mesh", str(cfg), "-o", str(tmp_path / "o"), "--cache",
+                 str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err
+    assert "h_bulk = 0.0001" in err and "triangles" in err
+    assert not list(tmp_path.glob("c/*.msh"))
+
+
+def test_the_cell_estimate_is_close_to_gmsh(mesh_cache):
+    from mpi4py import MPI
+
+    from pncdolfinx.config import load_config
+    from pncdolfinx.geometry.devices import device_layout
+    from pncdolfinx.meshing import create_mesh, estimated_cells
+
+    cfg = load_config(SMALL)
+    lay = device_layout(cfg)
+    cells = create_mesh(lay, cfg.resolution, MPI.COMM_WORLD, cache=mesh_cache).summary()["cells"]
+    assert 0.25 * cells < estimated_cells(lay, cfg.resolution) < cells  # a lower estimate

@@ -167,7 +167,7 @@ def check_connected(design, *, repair: bool = False) -> np.ndarray:
             raise DesignError(
                 f"cavity design has {n} solid island(s) ({islands.sum()} pixels, e.g. row "
                 f"{rows[0]}, column {cols[0]}) not connected to the surrounding lattice: a "
-                "floating body has no physical meaning; remove them or pass repair=True"
+                "floating body has no physical meaning; remove them from the design"
             )
         d = d.copy()
         d[islands] = 0

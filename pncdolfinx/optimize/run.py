@@ -183,17 +183,23 @@ class OptimizationResult:
                 "N": int(self.best_design.shape[0]), "history": self.history}
 
 
+_EXTENDS = ("generations", "refine_generations", "iterations")
+
+
 def run_key(cfg, opt: Optimization) -> str:
     """Key of an optimization run: the device (without its design) and the settings.
 
-    A checkpoint written under another key is refused by ``--resume``.
+    A checkpoint written under another key is refused by ``--resume``. The generation
+    and iteration counts are left out: raising them extends a run.
     """
     import dataclasses
     import hashlib
 
     blank = dataclasses.replace(cfg, cavity=dataclasses.replace(cfg.cavity, design=None))
+    # what only extends a run may change on --resume: more generations, more iterations
+    settings = {k: v for k, v in asdict(opt).items() if k not in _EXTENDS}
     blob = json.dumps({"cfg": {k: str(v) for k, v in dataclasses.asdict(blank).items()},
-                       "opt": asdict(opt)}, sort_keys=True, default=str)
+                       "opt": settings}, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
