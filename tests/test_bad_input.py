@@ -231,3 +231,43 @@ def test_the_cell_estimate_is_close_to_gmsh(mesh_cache):
     lay = device_layout(cfg)
     cells = create_mesh(lay, cfg.resolution, MPI.COMM_WORLD, cache=mesh_cache).summary()["cells"]
     assert 0.25 * cells < estimated_cells(lay, cfg.resolution) < cells  # a lower estimate
+
+
+@pytest.mark.mpi
+@pytest.mark.slow
+@pytest.mark.parametrize("evaluator", ["pixel", "condensed"])
+def test_two_evaluation_groups_with_a_cold_cache(tmp_path, evaluator):
+    """Both groups build the same condensed precomputation at once: no collision."""
+    exe = mpiexec()
+    if exe is None:
+        pytest.skip("mpiexec not found")
+    cfg = tmp_path / "o.toml"
+    cfg.write_text(f"""
+[waveguide]
+n_rows = 3
+n_cols = 9
+[cavity]
+N = 6
+H = 1
+[pml]
+left = 6
+right = 6
+bottom = 1
+top = 1
+[resolution]
+h_bulk = 0.2
+[optimize]
+W = 0.5958
+N = 6
+generations = 2
+refine_generations = 1
+population = 6
+evaluator = "{evaluator}"
+""")
+    out = tmp_path / "out"
+    proc = subprocess.run([exe, "-n", "2", sys.executable, "-m", "pncdolfinx.cli", "optimize",
+                           str(cfg), "-o", str(out), "--cache", str(tmp_path / "cold"),
+                           "--no-spectrum"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert json.loads((out / "result.json").read_text())["best_fitness"] < 2
+    assert not list((tmp_path / "cold").glob("*.tmp*"))
