@@ -174,6 +174,14 @@ def cmd_spectrum(args) -> int:
             if "Q" in est.get(how, {}):
                 _say(comm, f"      Q ({how:9s}) = {est[how]['Q']:.5g} at W0 = "
                            f"{est[how]['W0']:.7f}")
+        agree = est.get("agreement", {})
+        if agree.get("flag"):
+            _say(comm, f"      the Q estimates disagree by {100 * agree['spread']:.0f}%: "
+                       f"trusting {agree['trust']} ({agree['why']})")
+    for p in spec.poles:
+        if not p["resolved"]:
+            _say(comm, f"  UNRESOLVED: a pole at W0 = {p['W0']:.7f} (Q = {p['Q']:.4g}) has "
+                       f"{p['samples_in_fwhm']} samples in its FWHM")
     _say(comm, f"  {len(spec.W)} frequencies, {spec.dofs} dofs, "
                f"{spec.seconds_per_frequency:.1f} s each; wrote {out}/spectrum.json, "
                f"spectrum.png in {time.perf_counter() - t0:.1f} s")

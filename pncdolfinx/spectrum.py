@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pncdolfinx.analysis.poles import pole_points
 from pncdolfinx.analysis.reflection import fit_bloch_waves
 from pncdolfinx.analysis.spectra import Resonance, find_resonances, refinement_points
 from pncdolfinx.geometry.devices import device_layout, family_of, normalization_layout
@@ -38,6 +39,7 @@ __all__ = [
     "harmonic_problem",
     "measure",
     "power_balance",
+    "q_agreement",
     "reference_problem",
 ]
 
@@ -232,6 +234,7 @@ class Spectrum:
     intensity: np.ndarray | None = None
     q_estimates: list[dict] = field(default_factory=list)
     R: np.ndarray | None = None
+    poles: list[dict] = field(default_factory=list)
 
     def to_dict(self) -> dict:
         """JSON-ready dict (the layout of ``spectrum.json``)."""
@@ -243,6 +246,7 @@ class Spectrum:
                 "q_estimates": self.q_estimates,
                 "seconds_per_frequency": self.seconds_per_frequency,
                 "R": self.R.tolist() if self.R is not None else None,
+                "poles": self.poles,
                 "definitions": {"T": "Phi_out(device) / Phi_out(reference lattice cell)",
                                 "R": "1 - Phi_in(device) / Phi_in(reference): the power "
                                      "reflected back through the input port",
@@ -347,6 +351,19 @@ def eigen_estimates(model: DeviceModel, spec: Spectrum, *, nev: int = 4) -> None
         est["eigen"] = {"W0": m.W.real, "Q": m.Q, "cavity_fraction": m.fraction}
 
 
+def _poles(points: list[dict], sweep: Sweep):
+    """Poles of the complex transmission amplitude u_out / u_out(reference) in the window."""
+    from pncdolfinx.analysis.poles import fit_poles
+
+    pts = [p for p in points if "u_out_re_ref" in p]
+    if len(pts) < 6:
+        return []
+    W = np.array([p["W"] for p in pts])
+    t = np.array([complex(p["u_out_re"], p["u_out_im"])
+                  / complex(p["u_out_re_ref"], p["u_out_im_ref"]) for p in pts])
+    return fit_poles(W, t, sweep.W_min, sweep.W_max, max_q=sweep.max_q)
+
+
 def _run_key(cfg: DeviceConfig, sweep: Sweep) -> str:
     blob = json.dumps({"layout": device_layout(cfg).key(), "material": asdict(cfg.material),
                        "pml": asdict(cfg.pml), "resolution": asdict(cfg.resolution),
@@ -433,17 +450,52 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
         spec = _assemble(points, sweep.polarization, sweep, model.dofs, 0.0, estimates=False)
         new = refinement_points(spec.W, spec.resonances, min_samples=sweep.min_fwhm_samples,
                                 max_q=sweep.max_q)
+        # poles of the complex output amplitude: resonances the sampled |T| does not show
+        guided = pole_points(spec.W, _poles(points, sweep), min_samples=sweep.min_fwhm_samples)
+        new = np.union1d(new, guided[(guided >= sweep.W_min) & (guided <= sweep.W_max)])
         new = new[(new > 0)]
-        if not len(new):
+        if not len(new) or all(round(float(w), 12) in done for w in new):
             break
         run(new)
     seconds = float(np.mean(timings)) if timings else 0.0
     spec = _assemble(points, sweep.polarization, sweep, model.dofs, seconds)
+    spec.poles = [p.to_dict(sweep.min_fwhm_samples) for p in _poles(points, sweep)]
+    for p in spec.poles:
+        if not p["resolved"] and progress:
+            progress(f"unresolved resonance: pole at W0 = {p['W0']:.7f}, Q = {p['Q']:.4g} "
+                     f"has {p['samples_in_fwhm']} samples in its FWHM (budget of "
+                     f"{sweep.max_solves} spent): raise max_solves or narrow the range")
     if sweep.eigen and spec.resonances:
         if progress:
             progress(f"complex eigenfrequencies near {len(spec.resonances)} resonance(s)")
         eigen_estimates(model, spec)
+    for r, est in zip(spec.resonances, spec.q_estimates, strict=True):
+        est["agreement"] = q_agreement(est, r, sweep.min_fwhm_samples)
     return spec
+
+
+def q_agreement(est: dict, r: Resonance, min_samples: int, tol: float = 0.2) -> dict:
+    """Do the Q estimates of one resonance agree within ``tol``? Which one to trust, why.
+
+    Trusted, in order: the complex eigenfrequency (no sampling involved), the rational
+    fit's pole (it separates overlapping resonances) when the samples resolve it, the FWHM
+    when at least ``min_samples`` lie in it.
+    """
+    qs = {k: est[k]["Q"] for k in ("fwhm", "fano", "rational", "intensity", "eigen")
+          if isinstance(est.get(k), dict) and "Q" in est[k] and est[k]["Q"] > 0}
+    spread = max(qs.values()) / min(qs.values()) - 1 if len(qs) > 1 else 0.0
+    if "eigen" in qs:
+        trust, why = "eigen", "the complex eigenfrequency of the model needs no sampling"
+    elif "rational" in qs and r.samples_in_fwhm >= min_samples:
+        trust, why = "rational", ("the pole of the complex amplitude separates overlapping "
+                                  "resonances")
+    elif r.samples_in_fwhm >= min_samples:
+        trust, why = "fwhm", "its half-maximum crossings are sampled"
+    else:
+        trust, why = "none", (f"only {r.samples_in_fwhm} samples in the FWHM: the line is "
+                              "unresolved")
+    return {"spread": spread, "flag": spread > tol or trust == "none", "trust": trust,
+            "why": why, "Q": qs.get(trust) if trust != "none" else None}
 
 
 # ====================================================================== PML check

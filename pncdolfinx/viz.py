@@ -296,17 +296,31 @@ def plot_spectrum(data: dict, out: str | Path, *, title: str = "") -> Path:
         R = np.asarray(data["R"], dtype=float)
         ax.plot(W, R, ":", color="#2ca02c", lw=1.0, label="R = 1 − Φin / Φin(reference)")
     ax.plot(W, T if np.isfinite(T).any() else ratio, ".", color="k", ms=3)
-    for r in res:
+    # numbered markers and one table: close resonances never pile their labels up
+    rows = []
+    agreement = [e.get("agreement", {}) for e in data.get("q_estimates", [])]
+    for k, r in enumerate(res, start=1):
         kind = "drop" if r["kind"] == "dip" else "raise"
-        ax.annotate(f"W0 = {r['W0']:.7f}\nQ = {r['Q']:.4g}\n"
-                    f"{kind} eff. {100 * r['efficiency']:.1f}%",
-                    (r["W0"], r["T0"]), textcoords="offset points", xytext=(8, 8), fontsize=8,
-                    arrowprops={"arrowstyle": "->", "lw": 0.6})
+        ax.plot(r["W0"], r["T0"], "v" if kind == "drop" else "^", color="#d62728", ms=6)
+        ax.annotate(str(k), (r["W0"], r["T0"]), textcoords="offset points", xytext=(0, 7),
+                    fontsize=8, ha="center", color="#d62728")
+        flag = " !" if k <= len(agreement) and agreement[k - 1].get("flag") else ""
+        rows.append(f"{k}  {r['W0']:.7f}  Q {r['Q']:.4g}  {kind} {100 * r['efficiency']:.1f}%"
+                    + flag)
+    unresolved = [p for p in data.get("poles", []) if not p.get("resolved", True)]
+    for p in unresolved:
+        ax.axvline(p["W0"], color="#ff7f0e", ls=":", lw=1.0)
+        rows.append(f"?  {p['W0']:.7f}  Q {p['Q']:.4g}  unresolved pole")
+    if rows:
+        ax.text(0.99, 0.02, "\n".join(rows), transform=ax.transAxes, ha="right", va="bottom",
+                multialignment="left",
+                fontsize=7, family="monospace",
+                bbox={"facecolor": "white", "alpha": 0.85, "edgecolor": "#999999"})
     ax.set_xlabel("W = f a / c_t")
     ax.set_ylabel("normalized transmission")
     ax.set_ylim(bottom=0)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="lower left")
+    ax.legend(fontsize=8, loc="upper left")
     ax.set_title(f"{data.get('polarization', '')} transmission")
     if res:
         r = min(res, key=lambda x: x["fwhm"] if x["fwhm"] > 0 else np.inf)
