@@ -450,9 +450,15 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
         spec = _assemble(points, sweep.polarization, sweep, model.dofs, 0.0, estimates=False)
         new = refinement_points(spec.W, spec.resonances, min_samples=sweep.min_fwhm_samples,
                                 max_q=sweep.max_q)
-        # poles of the complex output amplitude: resonances the sampled |T| does not show
-        guided = pole_points(spec.W, _poles(points, sweep), min_samples=sweep.min_fwhm_samples)
-        new = np.union1d(new, guided[(guided >= sweep.W_min) & (guided <= sweep.W_max)])
+        if not len(new):
+            # |T| shows nothing more to resolve: the poles of the complex output amplitude
+            # find the resonances it does not show (a narrow one beside or inside a broad
+            # one); a pole on a resonance the |T| analysis resolved needs nothing more
+            seen = [r for r in spec.resonances if r.samples_in_fwhm >= sweep.min_fwhm_samples]
+            poles = [p for p in _poles(points, sweep)
+                     if not any(abs(p.W0 - r.W0) < max(r.fwhm, p.fwhm) for r in seen)]
+            new = pole_points(spec.W, poles, min_samples=sweep.min_fwhm_samples)
+            new = new[(new >= sweep.W_min) & (new <= sweep.W_max)]
         new = new[(new > 0)]
         if not len(new) or all(round(float(w), 12) in done for w in new):
             break
