@@ -305,6 +305,10 @@ def cmd_optimize(args) -> int:
     opt = load_study(args.config, "optimize")
     if args.generations is not None:
         opt = dataclasses.replace(opt, generations=args.generations)
+    if args.refine_generations is not None:
+        opt = dataclasses.replace(opt, refine_generations=args.refine_generations)
+    if args.iterations is not None:
+        opt = dataclasses.replace(opt, iterations=args.iterations)
     if args.evaluator is not None:
         opt = dataclasses.replace(opt, evaluator=args.evaluator)
     from pncdolfinx.resonance import gap_warning
@@ -404,6 +408,9 @@ def _parser() -> argparse.ArgumentParser:
     op.add_argument("--cache", help="mesh cache folder")
     op.add_argument("--resume", action="store_true", help="continue from the checkpoint")
     op.add_argument("--generations", type=int, help="override [optimize] generations")
+    op.add_argument("--refine-generations", type=int,
+                    help="override [optimize] refine_generations (0: no 2N x 2N stage)")
+    op.add_argument("--iterations", type=int, help="override [optimize] iterations (adjoint)")
     op.add_argument("--evaluator", choices=("pixel", "condensed", "full"),
                     help="override [optimize] evaluator (default pixel)")
     op.add_argument("--force", action="store_true",
