@@ -156,6 +156,9 @@ def test_more_generations_extend_a_run_on_resume(tmp_path):
     a = Optimization(N=6, generations=3)
     assert run_key(cfg, a) == run_key(cfg, Optimization(N=6, generations=30,
                                                         refine_generations=7))
+    # without a stage 2 the pixel grid is N, not 2N: another discretisation, another run
+    assert run_key(cfg, a) != run_key(cfg, Optimization(N=6, generations=3,
+                                                        refine_generations=0))
     assert run_key(cfg, a) != run_key(cfg, Optimization(N=6, generations=3, W=0.61))
     assert run_key(cfg, a) != run_key(cfg, Optimization(N=6, generations=3, seed=4))
 

@@ -198,6 +198,7 @@ def run_key(cfg, opt: Optimization) -> str:
     blank = dataclasses.replace(cfg, cavity=dataclasses.replace(cfg.cavity, design=None))
     # what only extends a run may change on --resume: more generations, more iterations
     settings = {k: v for k, v in asdict(opt).items() if k not in _EXTENDS}
+    settings["grid"] = opt.grid()  # the pixel grid does depend on whether a stage 2 follows
     blob = json.dumps({"cfg": {k: str(v) for k, v in dataclasses.asdict(blank).items()},
                        "opt": settings}, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
