@@ -64,7 +64,7 @@ def test_refine_30_to_60():
 def test_islands_and_repair():
     d = np.zeros((6, 6), dtype=np.int8)
     d[2:4, 2:4] = 1  # floating solid block in a vacuum cell
-    with pytest.raises(dz.DesignError, match="1 solid island.*repair=True"):
+    with pytest.raises(dz.DesignError, match="1 solid island.*remove them from the design"):
         dz.check_connected(d)
     assert dz.check_connected(d, repair=True).sum() == 0
     d[1, 1] = 1  # corner contact only... still floating (no path to the boundary)
