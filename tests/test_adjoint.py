@@ -17,7 +17,7 @@ def cfg(N, h=0.2):
 
 
 @pytest.mark.parametrize("q", [None, 300.0])
-@pytest.mark.parametrize("pol", ["sh", "inplane"])
+@pytest.mark.parametrize("pol", ["sh", pytest.param("inplane", marks=pytest.mark.slow)])
 def test_gradient_matches_central_differences(pol, q, mesh_cache):
     """dJ/dx from one adjoint solve against central differences on random grey designs."""
     N = 6
@@ -41,6 +41,7 @@ def test_gradient_matches_central_differences(pol, q, mesh_cache):
         assert 0 < J0 < 2
 
 
+@pytest.mark.slow
 def test_void_cell_has_the_empty_cells_spectrum(mesh_cache):
     """rho = 0 everywhere (the ersatz void) transmits like the cell with no material."""
     N = 6
@@ -69,6 +70,7 @@ def test_density_map_pieces():
     assert sched[0][1] == 1e3 and sched[-1][1] is None
 
 
+@pytest.mark.slow
 def test_adjoint_run_through_the_cli_lowers_the_objective_and_resumes(tmp_path, mesh_cache):
     import json
 

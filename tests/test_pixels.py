@@ -72,7 +72,7 @@ def test_upsample_keeps_blocks():
         upsample(d, 5)
 
 
-@pytest.mark.parametrize("pol", ["sh", "inplane"])
+@pytest.mark.parametrize("pol", ["sh", pytest.param("inplane", marks=pytest.mark.slow)])
 def test_pixel_evaluator_equals_the_glued_solve(pol, mesh_cache):
     """Condensed pixel solve = direct solve of the exterior glued to the pixel mesh."""
     ev = PixelEvaluator(cfg(6), pol, W[pol], grid=12, cache=mesh_cache)
@@ -123,6 +123,7 @@ def test_refined_design_keeps_its_fitness(mesh_cache):
         assert a.fitness == pytest.approx(b.fitness, rel=1e-10, abs=1e-12)
 
 
+@pytest.mark.slow
 def test_ga_continues_across_stages_with_the_pixel_evaluator(tmp_path, mesh_cache):
     """The best fitness of stage 1 is where stage 2 starts, to 1e-10."""
     import json
