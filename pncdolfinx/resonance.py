@@ -20,7 +20,34 @@ import numpy as np
 from pncdolfinx.geometry.devices import device_layout
 from pncdolfinx.params import Bands, DeviceConfig, ModeSearch, ParameterError
 
-__all__ = ["ModeResult", "check_in_gap", "find_modes", "gap_warning", "save_field"]
+__all__ = ["ModeResult", "check_in_gap", "find_modes", "gap_warning", "lattice_gaps",
+           "save_field"]
+
+
+def lattice_gaps(cfg: DeviceConfig, polarization: str, *, comm=None, cache=None) -> list:
+    """The complete band gaps of the unit cell of ``cfg``'s lattice (a coarse band scan)."""
+    from mpi4py import MPI
+
+    from pncdolfinx.bands import _problem, unit_cell_bands
+    from pncdolfinx.geometry.layouts import unit_cell
+    from pncdolfinx.meshing import create_mesh
+
+    dm = create_mesh(unit_cell(cfg.lattice), cfg.resolution, comm or MPI.COMM_WORLD,
+                     cache=cache)
+    prob = _problem(dm, polarization, cfg.material.lam_hat, cfg.resolution.degree)
+    cell = unit_cell_bands(prob, Bands(polarizations=(polarization,), n_per_segment=8,
+                                       n_bands=8, supercell=False))
+    return cell.gaps
+
+
+def _gap_of(gaps, cfg: DeviceConfig, polarization: str, W: float):
+    for g in gaps:
+        if g.contains(W):
+            return g
+    listed = ", ".join(f"{g.lower:.4f}-{g.upper:.4f}" for g in gaps) or "none"
+    raise ParameterError(f"target W = {W} lies outside the complete {polarization} band gaps "
+                         f"of the lattice (r/a = {cfg.lattice.r_over_a}: {listed}); no cavity "
+                         "mode can be confined there")
 
 
 def check_in_gap(cfg: DeviceConfig, polarization: str, W: float, *, comm=None, cache=None):
@@ -29,21 +56,8 @@ def check_in_gap(cfg: DeviceConfig, polarization: str, W: float, *, comm=None, c
     Returns:
         The gap that contains W.
     """
-    from pncdolfinx.bands import _problem, unit_cell_bands
-    from pncdolfinx.geometry.layouts import unit_cell
-    from pncdolfinx.meshing import create_mesh
-
-    dm = create_mesh(unit_cell(cfg.lattice), cfg.resolution, comm, cache=cache)
-    prob = _problem(dm, polarization, cfg.material.lam_hat, cfg.resolution.degree)
-    cell = unit_cell_bands(prob, Bands(polarizations=(polarization,), n_per_segment=8,
-                                       n_bands=8, supercell=False))
-    for g in cell.gaps:
-        if g.contains(W):
-            return g
-    gaps = ", ".join(f"{g.lower:.4f}-{g.upper:.4f}" for g in cell.gaps) or "none"
-    raise ParameterError(f"target W = {W} lies outside the complete {polarization} band gaps "
-                         f"of the lattice (r/a = {cfg.lattice.r_over_a}: {gaps}); no cavity "
-                         "mode can be confined there")
+    return _gap_of(lattice_gaps(cfg, polarization, comm=comm, cache=cache), cfg,
+                   polarization, W)
 
 
 def gap_warning(cfg: DeviceConfig, polarization: str, W_lo: float, W_hi: float, *,
@@ -53,11 +67,10 @@ def gap_warning(cfg: DeviceConfig, polarization: str, W_lo: float, W_hi: float, 
     Outside the gaps the guide is not confined by the crystal: transmission, drop
     efficiency and Q computed there mean little (T may exceed 1, the PML sees bulk waves).
     """
-    from mpi4py import MPI
-
+    gaps = lattice_gaps(cfg, polarization, comm=comm, cache=cache)
     try:
-        check_in_gap(cfg, polarization, W_lo, comm=comm or MPI.COMM_WORLD, cache=cache)
-        g = check_in_gap(cfg, polarization, W_hi, comm=comm or MPI.COMM_WORLD, cache=cache)
+        _gap_of(gaps, cfg, polarization, W_lo)
+        g = _gap_of(gaps, cfg, polarization, W_hi)
     except ParameterError as e:
         return f"warning: {e}"
     if not g.contains(W_lo):

@@ -318,9 +318,7 @@ def _spectral_estimates(spec: Spectrum, r: Resonance, curve: np.ndarray) -> dict
             out["fano"] = {"error": str(e)}
     pts = [p for p, w in zip(spec.points, win, strict=True) if w]
     if len(pts) >= 4 and "u_out_re_ref" in pts[0]:
-        t = np.array([complex(p["u_out_re"], p["u_out_im"])
-                      / complex(p["u_out_re_ref"], p["u_out_im_ref"]) for p in pts])
-        Ws = np.array([p["W"] for p in pts])
+        Ws, t = _amplitude(pts)
         approx = aaa(Ws, t, tol=1e-10, max_terms=min(12, len(Ws) - 1))
         found = resonances_from_poles(approx.poles(), Ws.min(), Ws.max())
         if found:
@@ -358,10 +356,15 @@ def _poles(points: list[dict], sweep: Sweep):
     pts = [p for p in points if "u_out_re_ref" in p]
     if len(pts) < 6:
         return []
+    return fit_poles(*_amplitude(pts), sweep.W_min, sweep.W_max, max_q=sweep.max_q)
+
+
+def _amplitude(pts: list[dict]) -> tuple[np.ndarray, np.ndarray]:
+    """Frequencies and complex transmission amplitudes u_out / u_out(reference)."""
     W = np.array([p["W"] for p in pts])
     t = np.array([complex(p["u_out_re"], p["u_out_im"])
                   / complex(p["u_out_re_ref"], p["u_out_im_ref"]) for p in pts])
-    return fit_poles(W, t, sweep.W_min, sweep.W_max, max_q=sweep.max_q)
+    return W, t
 
 
 def _run_key(cfg: DeviceConfig, sweep: Sweep) -> str:

@@ -161,10 +161,6 @@ class AdjointObjective:
 
     def __init__(self, evaluator):
         ev = self.ev = evaluator
-        pc = ev.pixels
-        self.sidx = np.empty(pc.n_dofs, dtype=np.int64)
-        self.sidx[ev._inner] = np.arange(ev._nC)
-        self.sidx[ev._bnd] = ev._nC + ev._match
         self.c = -0.5 * np.real(ev.omega) / ev.S_area / ev.E_ref
         self.sign = 1.0 if ev.goal == "drop" else -1.0
         self.BB = (ev.B_E.conj().T - ev.B_E).tocsr()
@@ -179,7 +175,7 @@ class AdjointObjective:
         g = np.conj(self.BB @ u_mon)  # dJ = c Im(g^T du_mon)
         rhs = np.concatenate([np.zeros(ev._nC, dtype=complex), ev.X_mon.T @ g])
         lam = ev._lu.solve(rhs)  # A is complex-symmetric: the forward factors serve
-        tk, tm = ev.pixels.gradient_terms(lam[self.sidx], U[self.sidx])
+        tk, tm = ev.pixels.gradient_terms(lam[ev.sidx], U[ev.sidx])
         gk = self.sign * self.c * np.imag(tk)
         gm = self.sign * self.c * np.imag(-(ev.omega**2) * tm)
         return float(J), gk, gm
@@ -212,14 +208,7 @@ def run_adjoint(cfg, opt, *, comm, outdir, cache=None, resume: bool = False,
     Returns:
         ``OptimizationResult`` (broadcast to every rank).
     """
-    import dataclasses
-
-    import nlopt
-    from mpi4py import MPI
-
     from pncdolfinx.optimize.checkpoint import CheckpointError
-    from pncdolfinx.optimize.pixels import PixelEvaluator
-    from pncdolfinx.optimize.run import OptimizationResult
     from pncdolfinx.parallel import idle_barrier
 
     out = Path(outdir)
@@ -228,8 +217,7 @@ def run_adjoint(cfg, opt, *, comm, outdir, cache=None, resume: bool = False,
     error = None
     if comm.rank == 0:
         try:
-            result = _run(cfg, opt, out, ckpt, cache, resume, progress, config_key,
-                          nlopt, PixelEvaluator, OptimizationResult, dataclasses, MPI)
+            result = _run(cfg, opt, out, ckpt, cache, resume, progress, config_key)
         except CheckpointError as e:
             error = e
     idle_barrier(comm)
@@ -239,9 +227,15 @@ def run_adjoint(cfg, opt, *, comm, outdir, cache=None, resume: bool = False,
     return comm.bcast(result, root=0)
 
 
-def _run(cfg, opt, out, ckpt, cache, resume, progress, config_key, nlopt, PixelEvaluator,
-         OptimizationResult, dataclasses, MPI):
+def _run(cfg, opt, out, ckpt, cache, resume, progress, config_key):
+    import dataclasses
+
+    import nlopt
+    from mpi4py import MPI
+
     from pncdolfinx.optimize.checkpoint import CheckpointError
+    from pncdolfinx.optimize.pixels import PixelEvaluator
+    from pncdolfinx.optimize.run import OptimizationResult
 
     say = progress or (lambda m: None)
     N = opt.N

@@ -112,7 +112,8 @@ class PixelCell:
         self.V = V
         bs = V.dofmap.index_map_bs
         self.bs = bs
-        self.coords = np.repeat(V.tabulate_dof_coordinates()[:, :2], bs, axis=0)
+        node_xy = V.tabulate_dof_coordinates()[:, :2]
+        self.coords = np.repeat(node_xy, bs, axis=0)
         self.n_dofs = len(self.coords)
         # cells of each pixel, from their midpoints (DOLFINx reorders the cells)
         tdim = mesh.topology.dim
@@ -133,7 +134,7 @@ class PixelCell:
                                   rect.y0 + (np.arange(M * M) // M) * h])
         for p in range(M * M):
             nd = np.unique(nodes[p])
-            rel = np.rint((V.tabulate_dof_coordinates()[nd, :2] - origin[p]) / h * 2 * degree)
+            rel = np.rint((node_xy[nd] - origin[p]) / h * 2 * degree)
             nd = nd[np.lexsort((rel[:, 0], rel[:, 1]))]  # by y, then x: canonical
             pixel_dofs.append((nd[:, None] * bs + comp[None, :]).ravel())
         self.pixel_dofs = np.array(pixel_dofs)
@@ -291,7 +292,8 @@ class PixelEvaluator(CondensedEvaluator):
         pc = self.pixels
         self._bnd, self._match, self._inner = self._match_gamma(pc.coords, pc.bs)
         nC, nG = len(self._inner), len(self.gamma)
-        sidx = np.empty(pc.n_dofs, dtype=np.int64)
+        # position of every cavity dof in the bordered system [interior; Gamma]
+        sidx = self.sidx = np.empty(pc.n_dofs, dtype=np.int64)
         sidx[self._inner] = np.arange(nC)
         sidx[self._bnd] = nC + self._match
         n = nC + nG
