@@ -20,6 +20,34 @@ def mesh_cache(tmp_path_factory):
     return tmp_path_factory.mktemp("meshes")
 
 
+def small_optimize_toml(N: int, optimize: str, *, resolution: str = "") -> str:
+    """Config of the small optimization test device (9 x 7 cells, h_bulk = 0.2a).
+
+    Args:
+        N: the cavity's pixels per side.
+        optimize: the lines of the ``[optimize]`` table.
+        resolution: extra lines of the ``[resolution]`` table.
+    """
+    return f"""
+[waveguide]
+n_rows = 3
+n_cols = 9
+[cavity]
+N = {N}
+H = 1
+[pml]
+left = 6
+right = 6
+bottom = 1
+top = 1
+[resolution]
+h_bulk = 0.2
+{resolution}
+[optimize]
+{optimize}
+"""
+
+
 def mpiexec():
     """Path of the mpiexec that belongs to this Python's MPI (the venv's MPICH)."""
     cand = Path(sys.executable).with_name("mpiexec")

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from conftest import small_optimize_toml
 
 from pncdolfinx.optimize.adjoint import AdjointObjective, DensityMap, adjoint_schedule
 from pncdolfinx.optimize.pixels import PixelEvaluator
@@ -77,30 +78,14 @@ def test_adjoint_run_through_the_cli_lowers_the_objective_and_resumes(tmp_path, 
     from pncdolfinx.cli import main
 
     cfg_file = tmp_path / "a.toml"
-    cfg_file.write_text("""
-[waveguide]
-n_rows = 3
-n_cols = 9
-[cavity]
-N = 30
-H = 1
-[pml]
-left = 6
-right = 6
-bottom = 1
-top = 1
-[resolution]
-h_bulk = 0.2
-[optimize]
-W = 0.6263142
+    cfg_file.write_text(small_optimize_toml(30, """W = 0.6263142
 N = 30
 refine_generations = 0
 method = "adjoint"
 iterations = 100
 beta_max = 64
 q_smooth = [30.0, 100.0, 1000.0]
-filter_radius = 0.0667
-""")
+filter_radius = 0.0667"""))
     out = tmp_path / "out"
     argv = ["optimize", str(cfg_file), "-o", str(out), "--cache", str(mesh_cache),
             "--no-spectrum"]

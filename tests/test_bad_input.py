@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, mpiexec
+from conftest import ROOT, mpiexec, small_optimize_toml
 
 from pncdolfinx.cli import main
 
@@ -245,28 +245,13 @@ def test_two_evaluation_groups_with_a_cold_cache(tmp_path, evaluator):
     if exe is None:
         pytest.skip("mpiexec not found")
     cfg = tmp_path / "o.toml"
-    cfg.write_text(f"""
-[waveguide]
-n_rows = 3
-n_cols = 9
-[cavity]
-N = 6
-H = 1
-[pml]
-left = 6
-right = 6
-bottom = 1
-top = 1
-[resolution]
-h_bulk = 0.2
-[optimize]
-W = 0.5958
+    cfg.write_text(small_optimize_toml(6, f"""W = 0.5958
 N = 6
 generations = 2
 refine_generations = 1
 population = 6
 evaluator = "{evaluator}"
-""")
+"""))
     out = tmp_path / "out"
     proc = subprocess.run([exe, "-n", "2", sys.executable, "-m", "pncdolfinx.cli", "optimize",
                            str(cfg), "-o", str(out), "--cache", str(tmp_path / "cold"),

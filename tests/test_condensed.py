@@ -7,6 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from conftest import small_optimize_toml
 
 from pncdolfinx.optimize.condensed import CondensedEvaluator
 from pncdolfinx.optimize.evaluate import FullEvaluator
@@ -104,29 +105,14 @@ def _small_run(tmp_path, mesh_cache, evaluator="condensed"):
     from pncdolfinx.cli import main
 
     cfg_file = tmp_path / "o.toml"
-    cfg_file.write_text("""
-[waveguide]
-n_rows = 3
-n_cols = 9
-[cavity]
-N = 8
-H = 1
-[pml]
-left = 6
-right = 6
-bottom = 1
-top = 1
-[resolution]
-h_bulk = 0.2
-[optimize]
-W = 0.5958
+    cfg_file.write_text(small_optimize_toml(8, f"""W = 0.5958
 N = 8
 generations = 6
 refine_generations = 0
 population = 8
 seed = 2
-evaluator = "EVALUATOR"
-""".replace("EVALUATOR", evaluator))
+evaluator = "{evaluator}"
+"""))
     out = tmp_path / "out"
     assert main(["optimize", str(cfg_file), "-o", str(out), "--cache", str(mesh_cache),
                  "--no-spectrum"]) == 0

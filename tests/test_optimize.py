@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, run_mpi
+from conftest import ROOT, run_mpi, small_optimize_toml
 
 from pncdolfinx.geometry.design import decode, gene_count
 from pncdolfinx.optimize.checkpoint import CheckpointError, design_key
@@ -210,23 +210,7 @@ def test_real_optimization_lowers_the_output_energy(tmp_path, mesh_cache):
     from pncdolfinx.cli import main
 
     cfg = Path(tmp_path) / "o.toml"
-    cfg.write_text("""
-[waveguide]
-n_rows = 3
-n_cols = 9
-[cavity]
-N = 8
-H = 1
-[pml]
-left = 6
-right = 6
-bottom = 1
-top = 1
-[resolution]
-h_bulk = 0.2
-ligament_elements = 1
-[optimize]
-polarization = "sh"
+    cfg.write_text(small_optimize_toml(8, """polarization = "sh"
 W = 0.5958
 N = 8
 generations = 8
@@ -234,7 +218,7 @@ refine_generations = 0
 population = 8
 seed = 2
 evaluator = "full"
-""")
+""", resolution="ligament_elements = 1"))
     out = tmp_path / "out"
     assert main(["optimize", str(cfg), "-o", str(out), "--cache", str(mesh_cache),
                  "--no-spectrum"]) == 0
