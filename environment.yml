@@ -21,6 +21,7 @@ dependencies:
   - matplotlib
   - pyvista
   - nlopt
+  - threadpoolctl
   - pytest
   - ruff
   - pyyaml

@@ -10,6 +10,7 @@ Ends with the time of a paper-scale run (20 individuals x 1000 generations at 30
 Run it with nothing else on the machine.
 
     .venv/bin/python benchmarks/evaluator.py [--small] [--full-designs 2] [--designs 8]
+        [--polarizations sh inplane] [--N 60 30] [--cache DIR]
 """
 
 import argparse
@@ -17,6 +18,8 @@ import dataclasses
 import resource
 import tempfile
 import time
+
+from threadpoolctl import threadpool_limits
 
 from pncdolfinx import _stack  # noqa: F401
 from pncdolfinx.optimize.condensed import CondensedEvaluator
@@ -38,15 +41,22 @@ def main() -> None:
     p.add_argument("--designs", type=int, default=8)
     p.add_argument("--full-designs", type=int, default=0)
     p.add_argument("--polarizations", nargs="*", default=["sh", "inplane"])
+    p.add_argument("--N", nargs="*", type=int, default=[60, 30])
+    p.add_argument("--cache", help="reuse this mesh cache (default: a new temporary one)")
+    p.add_argument("--threads", type=int, default=1,
+                   help="BLAS threads (default 1: one core, as each rank of a 2-rank run)")
     args = p.parse_args()
+    threadpool_limits(limits=args.threads, user_api="blas")
+    print(f"BLAS threads per process: {args.threads}", flush=True)
     base = DeviceConfig()
     if args.small:
         base = DeviceConfig(waveguide=Waveguide(n_cols=9, n_rows=3),
                             pml=PML(left=6, right=6, bottom=1, top=1))
     per_candidate = {}
-    with tempfile.TemporaryDirectory() as cache:
+    with tempfile.TemporaryDirectory() as tmp:
+        cache = args.cache or tmp
         for pol in args.polarizations:
-            for N in (60, 30):
+            for N in args.N:
                 cfg = dataclasses.replace(base, cavity=Cavity(N=N, H=2))
                 W = TARGET[pol]
                 m0 = rss_mib()
@@ -69,7 +79,8 @@ def main() -> None:
                 line = (f"{pol:8s} N = {N} (60 x 60 grid): exterior {pe.n_ext} dofs, boundary "
                         f"{len(pe.gamma)} dofs, cavity {pe.pixels.n_dofs} dofs; "
                         f"precomputation {pre:.1f} s, +{m1 - m0:.0f} MiB peak RSS\n"
-                        f"    pixel {tp:.4f} s per candidate (factor + solve {t_solve:.4f} s); "
+                        f"    pixel {tp:.4f} s per candidate (condensation + solve "
+                        f"{t_solve:.4f} s); "
                         f"gmsh cavity {tc:.4f} s; ratio {tc / tp:.1f}x; max |fitness "
                         f"difference| {diff:.2e}")
                 if args.full_designs:

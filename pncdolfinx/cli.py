@@ -33,7 +33,9 @@ def _comm():
     from mpi4py import MPI
 
     from pncdolfinx import _stack  # noqa: F401
+    from pncdolfinx.parallel import limit_blas_threads
 
+    limit_blas_threads(MPI.COMM_WORLD)
     return MPI.COMM_WORLD
 
 

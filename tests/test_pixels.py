@@ -65,6 +65,51 @@ def test_mesh_has_the_square_symmetry():
         assert abs(K[perm][:, perm] - K).max() < 1e-12
 
 
+@pytest.mark.parametrize("pol", ["sh", "inplane"])
+def test_nested_dissection_equals_the_sparse_schur_complement(pol):
+    """GridCondensation = A_ss - A_si A_ii^-1 A_is of the assembled cavity (splu).
+
+    Both paths (one mirrored quadrant, four quadrants), 0/1 and grey weights, a complex
+    frequency, and a grid whose blocks split unevenly (M = 10: 5 = 2 + 3).
+    """
+    import scipy.sparse.linalg as spl
+
+    from pncdolfinx.optimize.nested import GridCondensation
+
+    rng = np.random.default_rng(4)
+    for M in (2, 6, 10):
+        pc = PixelCell(Rect(0.0, 0.0, 1.0, 1.0), M, polarization=pol, lam_hat=1.17)
+        gc = GridCondensation(pc)
+        s = gc.sides
+        i = np.setdiff1d(np.arange(pc.n_dofs), s)
+        for symmetric in (False, True):
+            for grey in (False, True):
+                d = rng.random((M, M)) < 0.6
+                if symmetric:
+                    d = d | d[:, ::-1]
+                    d = d | d[::-1]
+                wk = d.ravel().astype(float)
+                wm = wk.copy()
+                if grey:
+                    wk *= rng.uniform(0.01, 1.0, M * M)
+                    wm *= rng.uniform(0.01, 1.0, M * M)
+                    if symmetric:
+                        wk = (wk.reshape(M, M) + wk.reshape(M, M)[::-1]).ravel()
+                        wk = (wk.reshape(M, M) + wk.reshape(M, M)[:, ::-1]).ravel()
+                        wm = (wm.reshape(M, M) + wm.reshape(M, M)[::-1]).ravel()
+                        wm = (wm.reshape(M, M) + wm.reshape(M, M)[:, ::-1]).ravel()
+                omega = 3.1 * (1 - 0.5j / 300)
+                A = pc.pattern.copy().astype(complex)
+                A.data = pc.values(wk, wm, omega)
+                A_ss, A_si = A[s][:, s].toarray(), A[s][:, i]
+                ref = A_ss - A_si @ spl.splu(A[i][:, i].tocsc()).solve(A[i][:, s].toarray())
+                S = gc.schur(wk, wm, omega)
+                assert np.abs(S - ref).max() < 1e-11 * np.abs(ref).max(), (M, symmetric, grey)
+                if symmetric:  # the general path gives the same
+                    S4 = gc.schur(wk, wm, omega, symmetric=False)
+                    assert np.abs(S4 - ref).max() < 1e-11 * np.abs(ref).max()
+
+
 def test_upsample_keeps_blocks():
     d = np.array([[1, 0], [0, 1]])
     assert np.array_equal(upsample(d, 4), np.kron(d, np.ones((2, 2))))

@@ -25,10 +25,12 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import scipy.linalg as sl
 import scipy.sparse as sp
 
 from pncdolfinx.optimize.condensed import CondensedEvaluator
 from pncdolfinx.optimize.evaluate import Evaluation
+from pncdolfinx.optimize.nested import GridCondensation
 from pncdolfinx.params import DeviceConfig, ParameterError
 from pncdolfinx.solvers.lu import PatternLU
 
@@ -262,10 +264,13 @@ class PixelEvaluator(CondensedEvaluator):
     block of (grid/N)^2), so designs of both GA stages (N and 2N on a 2N grid) are scored
     on one discretisation, and a refined design keeps its fitness to round-off.
 
-    Per candidate: the bordered system of the cavity and the dense condensed exterior has
-    one sparsity pattern for every design, so MUMPS analyses it once
-    (:class:`~pncdolfinx.solvers.lu.PatternLU`) and each candidate costs a numeric
-    factorization and a solve.
+    Per candidate: the cavity is condensed onto Gamma by nested dissection of the pixel grid
+    (:class:`~pncdolfinx.optimize.nested.GridCondensation`, dense batched LAPACK; one
+    quadrant for the GA's symmetric designs), added to the exterior's S, and the dense
+    Gamma system is solved. The gradient of the density optimizer needs the cavity's
+    interior field as well: :meth:`solve_gamma` factors the bordered system of the cavity
+    and S, whose sparsity pattern is the same for every design, so MUMPS analyses it once
+    (:class:`~pncdolfinx.solvers.lu.PatternLU`).
 
     Args:
         cfg, polarization, W, comm, cache, e_star, port, goal: as for the condensed
@@ -291,6 +296,23 @@ class PixelEvaluator(CondensedEvaluator):
                                 geometry_order=cfg.resolution.geometry_order)
         pc = self.pixels
         self._bnd, self._match, self._inner = self._match_gamma(pc.coords, pc.bs)
+        # the GA's path: the cavity condensed onto Gamma by nested dissection of the grid
+        self.nested = GridCondensation(pc)
+        gpos = np.full(pc.n_dofs, -1)
+        gpos[self._bnd] = self._match
+        self._sides_in_gamma = gpos[self.nested.sides]
+        if (self._sides_in_gamma < 0).any() or len(self.nested.sides) != len(self.gamma):
+            raise RuntimeError("the pixel cell's sides do not match the exterior's Gamma")
+        self._bordered = None
+
+    def _bordered_system(self):
+        """The bordered system [cavity interior; Gamma] on one pattern, and its MUMPS LU.
+
+        Built on first use (the gradient needs the cavity's interior field, the GA does not).
+        """
+        if self._bordered is not None:
+            return
+        pc = self.pixels
         nC, nG = len(self._inner), len(self.gamma)
         # position of every cavity dof in the bordered system [interior; Gamma]
         sidx = self.sidx = np.empty(pc.n_dofs, dtype=np.int64)
@@ -312,6 +334,7 @@ class PixelEvaluator(CondensedEvaluator):
         self._base = np.zeros(len(keys), dtype=complex)
         self._base[self._slot_s] = self.S.ravel()
         self._rhs = np.concatenate([np.zeros(nC, dtype=complex), self.g])
+        self._bordered = True
 
     def weights(self, design: np.ndarray) -> np.ndarray:
         """Pixel weights on the grid (design order, raveled) of an N x N design."""
@@ -319,12 +342,14 @@ class PixelEvaluator(CondensedEvaluator):
 
     def system_values(self, wk: np.ndarray, wm: np.ndarray) -> np.ndarray:
         """Values of the bordered system for pixel weights ``wk`` (stiffness), ``wm`` (mass)."""
+        self._bordered_system()
         data = self._base.copy()
         data[self._slot_cav] += self.pixels.values(wk, wm, self.omega)
         return data
 
     def solve_gamma(self, wk: np.ndarray, wm: np.ndarray) -> np.ndarray:
         """Factor the bordered system of these weights and return its full solution."""
+        self._bordered_system()
         self._lu.factor(self.system_values(wk, wm))
         return self._lu.solve(self._rhs)
 
@@ -333,15 +358,18 @@ class PixelEvaluator(CondensedEvaluator):
         K, Mm = self.pixels.matrices(w)
         return K, Mm, self._bnd, self._match, self._inner, self.pixels.V
 
+    def gamma_solution(self, wk: np.ndarray, wm: np.ndarray) -> np.ndarray:
+        """The solution on Gamma for these pixel weights (cavity condensed, one dense solve)."""
+        T = self.S.copy()
+        p = self._sides_in_gamma
+        T[np.ix_(p, p)] += self.nested.schur(wk, wm, self.omega)
+        return sl.solve(T, self.g, overwrite_a=True, check_finite=False)
+
     def _solve(self, design: np.ndarray, key: str) -> Evaluation:
         t0 = time.perf_counter()
         w = self.weights(design)
-        data = self.system_values(w, w)
+        u = self.gamma_solution(w, w)
         t1 = time.perf_counter()
-        self._lu.factor(data)
-        u = self._lu.solve(self._rhs)
-        t2 = time.perf_counter()
-        E, phi_out = self._outputs(self.u0_mon - self.X_mon @ u[self._nC:])
+        E, phi_out = self._outputs(self.u0_mon - self.X_mon @ u)
         return Evaluation(self.fitness(E), True, E=E, key=key,
-                          seconds={"mesh_assemble": t1 - t0, "solve": t2 - t1,
-                                   "phi_out": phi_out})
+                          seconds={"solve": t1 - t0, "phi_out": phi_out})
