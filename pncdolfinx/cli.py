@@ -221,6 +221,9 @@ def cmd_plot(args) -> int:
     from pncdolfinx import viz
 
     folder = Path(args.folder)
+    if folder.exists() and not folder.is_dir():
+        raise ParameterError(f"{folder} is a file: pnc plot takes the result folder that "
+                             "holds it (e.g. the -o folder of pnc spectrum)")
     if not folder.is_dir():
         raise ParameterError(f"result folder {folder} does not exist")
     made = []

@@ -16,6 +16,7 @@ distributed over the communicator.
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import json
 import math
@@ -55,8 +56,15 @@ class MeshingError(RuntimeError):
 
 # ====================================================================== cache
 def cache_dir(path: str | os.PathLike | None = None) -> Path:
-    """The mesh cache folder: ``path``, else ``$PNC_MESH_CACHE``, else ``./meshes``."""
-    return Path(path or os.environ.get("PNC_MESH_CACHE", "meshes"))
+    """The mesh cache folder: ``path``, else ``$PNC_MESH_CACHE``, else ``./meshes``.
+
+    Raises:
+        NotADirectoryError: when that path exists and is not a folder.
+    """
+    folder = Path(path or os.environ.get("PNC_MESH_CACHE", "meshes"))
+    if folder.exists() and not folder.is_dir():
+        raise NotADirectoryError(errno.ENOTDIR, "the mesh cache is not a folder", str(folder))
+    return folder
 
 
 def mesh_key(layout: Layout, resolution: Resolution) -> str:

@@ -375,18 +375,39 @@ def _run_key(cfg: DeviceConfig, sweep: Sweep) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
+def _point_digest(key: str, point: dict) -> str:
+    body = json.dumps({"key": key, "point": point}, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(body.encode()).hexdigest()[:16]
+
+
 def _load_points(path: Path | None, key: str) -> list[dict]:
+    """The solved points of this run in ``points.jsonl`` (damaged records left out).
+
+    A last line cut by a crash is removed from the file, so the next record starts on a
+    line of its own; a record that is not JSON, lacks its frequency or does not match its
+    checksum is skipped (its frequency is solved again).
+    """
     if path is None or not path.exists():
         return []
+    data = path.read_bytes()
+    if data and not data.endswith(b"\n"):
+        with open(path, "r+b") as fh:
+            fh.truncate(data.rfind(b"\n") + 1)
+        data = data[: data.rfind(b"\n") + 1]
     pts = []
-    for line in path.read_text().splitlines():
+    for line in data.decode("utf-8", errors="replace").splitlines():
         try:
             rec = json.loads(line)
-        except json.JSONDecodeError:  # a line cut by a crash: drop it
+        except json.JSONDecodeError:
             continue
-        if (isinstance(rec, dict) and rec.get("key") == key and isinstance(rec.get("point"), dict)
+        if not (isinstance(rec, dict) and rec.get("key") == key
+                and isinstance(rec.get("point"), dict)
                 and isinstance(rec["point"].get("W"), float)):
-            pts.append(rec["point"])
+            continue
+        digest = rec.get("sha256")  # absent in records of earlier versions
+        if digest is not None and digest != _point_digest(key, rec["point"]):
+            continue
+        pts.append(rec["point"])
     return pts
 
 
@@ -439,7 +460,8 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
             done.add(round(float(W), 12))
             if record is not None and comm.rank == 0:
                 with record.open("a") as f:
-                    f.write(json.dumps({"key": key, "point": p}) + "\n")
+                    f.write(json.dumps({"key": key, "point": p,
+                                        "sha256": _point_digest(key, p)}) + "\n")
             if progress:
                 t = p["phi_out"] / p["phi_out_ref"] if p.get("phi_out_ref") else float("nan")
                 progress(f"[{len(points):3d}/{sweep.max_solves}] W = {W:.7f}  T = {t:.4f}  "

@@ -259,3 +259,306 @@ evaluator = "{evaluator}"
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert json.loads((out / "result.json").read_text())["best_fitness"] < 2
     assert not list((tmp_path / "cold").glob("*.tmp*"))
+
+
+# ------------------------------------------------------------------ parameters and paths
+@pytest.mark.parametrize("command, text, match", [
+    ("spectrum", b"[spectrum]\nmax_solves = 1.5\n", "Sweep.max_solves"),
+    ("optimize", b"[optimize]\ngenerations = 2.5\n", "Optimization.generations"),
+    ("bands", b"[bands]\nn_bands = 2.5\n", "Bands.n_bands"),
+    ("mode", b"[mode]\nnev = 1.5\n", "ModeSearch.nev"),
+    ("mesh", b"[resolution]\nligament_elements = 1.5\n", "Resolution.ligament_elements"),
+])
+def test_counts_are_called_integers_not_lattice_cells(tmp_path, capsys, command, text, match):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_bytes(text)
+    assert main([command, str(cfg), "-o", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert match in err and "integer" in err and "lattice cells" not in err, err
+    assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
+
+
+@pytest.mark.parametrize("text, match", [
+    (b"[lattice]\nr_over_a = [0.4]\n", "Lattice.r_over_a"),
+    (b"[material]\nrho = 'heavy'\n", "Material.rho"),
+    (b"[waveguide]\nn_rows = true\n", "Waveguide.n_rows"),
+])
+def test_wrong_types_are_one_line(tmp_path, capsys, text, match):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_bytes(text)
+    assert main(["mesh", str(cfg), "-o", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert match in err and "Traceback" not in err, err
+
+
+@pytest.mark.parametrize("where", ["file", "under a file", "under /proc"])
+def test_output_paths_that_cannot_be_folders_are_one_line(tmp_path, capsys, where):
+    blocker = tmp_path / "plain"
+    blocker.write_text("x")
+    out = {"file": blocker, "under a file": blocker / "sub",
+           "under /proc": Path("/proc/pncdolfinx-test")}[where]
+    assert main(["mesh", str(SMALL), "-o", str(out), "--cache", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err
+    assert str(out) in err or str(blocker) in err, err
+    assert "Traceback" not in err and "gmsh" not in err.lower()
+
+
+def test_a_cache_path_that_is_a_file_is_one_line(tmp_path, capsys):
+    cache = tmp_path / "cache"
+    cache.write_text("x")
+    assert main(["mesh", str(SMALL), "-o", str(tmp_path / "o"), "--cache", str(cache)]) == 2
+    err = capsys.readouterr().err
+    assert "cache" in err and "Traceback" not in err and "gmsh failed" not in err, err
+
+
+def test_pnc_plot_on_a_plain_file_is_one_line(tmp_path, capsys):
+    f = tmp_path / "notes.txt"
+    f.write_text("hello")
+    assert main(["plot", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert "notes.txt" in err and "does not exist" not in err and "Traceback" not in err, err
+
+
+# ------------------------------------------------------------------ damaged caches
+@pytest.mark.slow
+@pytest.mark.parametrize("damage", ["truncated", "garbage"])
+def test_truncated_or_garbage_mesh_cache_is_rebuilt(tmp_path, damage):
+    from mpi4py import MPI
+
+    from pncdolfinx.config import load_config
+    from pncdolfinx.geometry.devices import device_layout
+    from pncdolfinx.meshing import create_mesh
+
+    cfg = load_config(SMALL)
+    lay = device_layout(cfg)
+    first = create_mesh(lay, cfg.resolution, MPI.COMM_WORLD, cache=tmp_path).summary()
+    msh = next(tmp_path.glob("*.msh"))
+    raw = msh.read_bytes()
+    msh.write_bytes(raw[: len(raw) // 3] if damage == "truncated" else b"$MeshFormat garbage")
+    with pytest.warns(UserWarning, match="checksum"):
+        again = create_mesh(lay, cfg.resolution, MPI.COMM_WORLD, cache=tmp_path).summary()
+    assert not again["cached"] and again["cells"] == first["cells"]
+
+
+@pytest.mark.slow
+def test_flipped_bytes_in_the_condensed_cache_are_caught(tmp_path, mesh_cache):
+    from pncdolfinx.optimize.condensed import CondensedEvaluator
+    from pncdolfinx.params import PML, Cavity, DeviceConfig, Resolution, Waveguide
+
+    cfg = DeviceConfig(waveguide=Waveguide(n_cols=9, n_rows=3), cavity=Cavity(N=6, H=1),
+                       pml=PML(left=6, right=6, bottom=1, top=1),
+                       resolution=Resolution(h_bulk=0.2))
+    d = np.ones((6, 6), dtype=np.int8)
+    E = CondensedEvaluator(cfg, "sh", 0.5958, cache=tmp_path).evaluate(d).E
+    entry = next(tmp_path.glob("condensed-*.npz"))
+    np.savez(entry.with_suffix(".tmp.npz"), **{k: v for k, v in np.load(entry).items()})
+    with np.load(entry) as z:
+        arrays = dict(z)
+    name = next(k for k, v in arrays.items() if v.dtype == complex and v.size > 4)
+    arrays[name] = arrays[name].copy()
+    arrays[name].flat[3] *= 1.0001  # a wrong number, in a valid file
+    np.savez(entry, **arrays)
+    entry.with_suffix(".tmp.npz").unlink()
+    with pytest.warns(UserWarning, match="corrupt"):
+        ev = CondensedEvaluator(cfg, "sh", 0.5958, cache=tmp_path)
+    assert not ev.precompute_info["cached"]
+    assert ev.evaluate(d).E == pytest.approx(E, rel=1e-12)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("damage", ["list", "no W", "cut line", "wrong number"])
+def test_damaged_spectrum_records_are_solved_again(tmp_path, mesh_cache, damage):
+    from pncdolfinx.config import load_config
+    from pncdolfinx.params import Sweep
+    from pncdolfinx.spectrum import compute_spectrum
+
+    cfg = load_config(SMALL)
+    sweep = Sweep(W_min=0.60, W_max=0.61, n_points=3, max_solves=3)
+    for d in ("ref", "run"):
+        (tmp_path / d).mkdir()
+    ref = compute_spectrum(cfg, sweep, cache=mesh_cache, outdir=tmp_path / "ref")
+    out = tmp_path / "run"
+    compute_spectrum(cfg, sweep, cache=mesh_cache, outdir=out)
+    pts = out / "points.jsonl"
+    lines = pts.read_text().splitlines()
+    rec = json.loads(lines[1])
+    if damage == "list":
+        lines[1] = "[1, 2]"
+    elif damage == "no W":
+        rec["point"].pop("W")
+        lines[1] = json.dumps(rec)
+    elif damage == "wrong number":  # valid JSON, caught by the record's checksum
+        rec["point"]["phi_out"] *= 1.01
+        lines[1] = json.dumps(rec)
+    else:
+        lines = [*lines[:-1], lines[-1][: len(lines[-1]) // 2]]
+    pts.write_text("\n".join(lines) + ("" if damage == "cut line" else "\n"))
+    again = compute_spectrum(cfg, sweep, cache=mesh_cache, outdir=out)
+    assert np.allclose(again.W, ref.W) and np.allclose(again.T, ref.T, rtol=1e-10)
+    for line in pts.read_text().splitlines()[-1:]:
+        json.loads(line)  # the re-solved record starts on a line of its own
+
+
+# ------------------------------------------------------------------ GA checkpoints and logs
+def _driver():
+    from test_optimize import run
+
+    return run
+
+
+def test_checkpoint_that_is_a_directory_is_one_line(tmp_path, capsys):
+    cfg = tmp_path / "o.toml"
+    cfg.write_text(small_optimize_toml(6, "W = 0.5958\nN = 6\ngenerations = 1\n"))
+    out = tmp_path / "out"
+    (out / "checkpoint.json").mkdir(parents=True)
+    assert main(["optimize", str(cfg), "-o", str(out), "--resume", "--no-spectrum",
+                 "--cache", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err
+    assert "checkpoint.json" in err and "Traceback" not in err, err
+
+
+def test_a_corrupted_checkpoint_is_refused_and_a_rerun_is_exact(tmp_path):
+    from pncdolfinx.optimize.checkpoint import CheckpointError
+
+    run = _driver()
+    ref = run(tmp_path / "ref")
+    out = tmp_path / "run"
+    run(out, stop_after=5)
+    ckpt = out / "checkpoint.json"
+    text = ckpt.read_text()
+    ckpt.write_text(text.replace('"generation": 5', '"generation": 4', 1)
+                    if '"generation": 5' in text else text[:-20])
+    with pytest.raises(CheckpointError, match=r"checkpoint\.json is corrupted.*Delete it"):
+        run(out, resume=True)
+    ckpt.unlink()  # as the message says: the rerun reuses the logged evaluations
+    again = run(out)
+    assert again.history == ref.history and np.array_equal(again.best_design,
+                                                           ref.best_design)
+
+
+def test_a_damaged_evaluation_log_is_reported_and_resumed_exactly(tmp_path):
+    run = _driver()
+    ref = run(tmp_path / "ref")
+    out = tmp_path / "run"
+    run(out, stop_after=5)
+    log = out / "evaluations-0.jsonl"
+    lines = log.read_text().splitlines()
+    lines[2] = lines[2].replace('"fitness": ', '"fitness": 1', 1)  # a wrong, valid number
+    lines[4] = "{broken"
+    log.write_text("\n".join(lines) + "\n")
+    said = []
+    resumed = run(out, resume=True, progress=said.append)
+    assert resumed.history == ref.history
+    warn = [s for s in said if s.startswith("warning:")]
+    assert len(warn) == 1 and "2 damaged line(s)" in warn[0] and "line 3, 5" in warn[0]
+
+
+@pytest.mark.mpi
+def test_a_damaged_evaluation_log_on_two_ranks_does_not_hang(tmp_path):
+    from conftest import run_mpi
+    from test_optimize import SCRIPT
+
+    ref = run_mpi(SCRIPT, n=2, args=(str(tmp_path / "ref"), "0"))
+    out = tmp_path / "run"
+    run_mpi(SCRIPT, n=2, args=(str(out), "0"))
+    for log in out.glob("evaluations-*.jsonl"):
+        lines = log.read_text().splitlines()
+        lines[1] = "{broken"
+        log.write_text("\n".join(lines) + "\n")
+    (out / "checkpoint.json").unlink()  # rerun from the seed over the damaged logs
+    again = run_mpi(SCRIPT, n=2, args=(str(out), "0"), timeout=120)
+    assert again == ref
+
+
+def test_kill_during_stage_two_then_resume_is_exact(tmp_path):
+    """kill -9 inside the refined stage (2N x 2N); the resumed run equals an unbroken one."""
+    import signal
+    import time
+
+    from test_optimize import factory
+
+    from pncdolfinx.optimize.run import Optimization, run_optimization
+    from pncdolfinx.params import DeviceConfig
+
+    opt = Optimization(N=8, generations=4, refine_generations=8, population=10, seed=5)
+
+    def go(out, **kw):
+        from mpi4py import MPI
+
+        return run_optimization(DeviceConfig(), opt, comm=MPI.COMM_WORLD, outdir=out,
+                                evaluator_factory=factory, config_key="k2", **kw)
+
+    ref = go(tmp_path / "ref")
+    out = tmp_path / "killed"
+    script = f"""
+import sys, time
+sys.path.insert(0, "tests")
+import test_optimize
+from test_optimize import HammingEvaluator
+from mpi4py import MPI
+from pncdolfinx.optimize.run import Optimization, run_optimization
+from pncdolfinx.params import DeviceConfig
+opt = Optimization(N=8, generations=4, refine_generations=8, population=10, seed=5)
+run_optimization(DeviceConfig(), opt, comm=MPI.COMM_WORLD, outdir={str(out)!r},
+                 evaluator_factory=lambda c, o, g, N: HammingEvaluator(N, 0.02),
+                 config_key="k2")
+"""
+    proc = subprocess.Popen([sys.executable, "-c", script], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    ckpt = out / "checkpoint.json"
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None:
+        try:
+            state = json.loads(ckpt.read_text())
+            if state["content"]["extra"]["stage"] == 1 and state["generation"] >= 3:
+                break
+        except (OSError, json.JSONDecodeError, KeyError):
+            pass
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL, proc.stderr.read().decode()[-2000:]
+    state = json.loads(ckpt.read_text())
+    assert state["content"]["extra"]["stage"] == 1 and state["generation"] < 8
+    resumed = go(out, resume=True)
+    assert resumed.history == ref.history
+    assert np.array_equal(resumed.best_design, ref.best_design)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("where", ["optimizer", "remeshed"])
+def test_kill_during_the_final_spectrum_then_resume_is_exact(tmp_path, mesh_cache, where):
+    """kill -9 while ``pnc optimize`` sweeps the final spectrum; --resume gives the same."""
+    import signal
+    import time
+
+    cfg = tmp_path / "o.toml"
+    cfg.write_text(small_optimize_toml(6, """W = 0.5958
+N = 6
+generations = 2
+refine_generations = 0
+population = 6
+seed = 3
+"""))
+
+    def cmd(out, *extra):
+        return [sys.executable, "-m", "pncdolfinx.cli", "optimize", str(cfg), "-o", str(out),
+                "--cache", str(mesh_cache), *extra]
+
+    ref = tmp_path / "ref"
+    subprocess.run(cmd(ref), check=True, capture_output=True, timeout=900)
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(cmd(out), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    points = out / ("points.jsonl" if where == "optimizer" else "remeshed/points.jsonl")
+    deadline = time.time() + 900
+    while time.time() < deadline and proc.poll() is None:
+        if points.exists() and len(points.read_bytes().splitlines()) >= 4:
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL, proc.stderr.read().decode()[-2000:]
+    subprocess.run(cmd(out, "--resume"), check=True, capture_output=True, timeout=900)
+    for name in ("spectrum.json", "remeshed/spectrum.json"):
+        a, b = (json.loads((d / name).read_text()) for d in (ref, out))
+        assert np.array_equal(a["W"], b["W"]) and np.allclose(a["T"], b["T"], rtol=1e-12)

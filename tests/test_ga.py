@@ -381,11 +381,17 @@ def test_evaluation_log_tolerates_truncated_tail(tmp_path):
     log2 = ck.EvaluationLog(path)
     log2.append("g3:20", 1.0)
     assert log2.load()["g3:20"]["fitness"] == 1.0 and len(log2) == 3
-    # damage in the middle is not a truncation: refused
+    # damage in the middle is not a truncation: the line is left out and reported
     lines = path.read_text().splitlines()
     path.write_text("\n".join([lines[0], "{broken", *lines[1:]]) + "\n")
-    with pytest.raises(ck.CheckpointError, match=r"evaluation log .* is corrupted: line 2"):
-        ck.EvaluationLog(path).load()
+    damaged = ck.EvaluationLog(path)
+    assert damaged.load() == log2.load() and damaged.damaged == [2]
+    # a flipped digit keeps the line valid JSON: its checksum catches it
+    path.write_text(path.read_text().replace('"fitness": 3.5', '"fitness": 3.6'))
+    flipped = ck.EvaluationLog(path)
+    cache = flipped.load()
+    assert ck.design_key(genes[0]) not in cache and flipped.damaged == [1, 2]  # and {broken
+    assert cache["g3:20"]["fitness"] == 1.0
 
 
 def test_design_key():

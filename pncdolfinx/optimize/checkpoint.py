@@ -9,9 +9,11 @@ previous or the new checkpoint, never a partial one; a SHA-256 of the content de
 files damaged afterwards. Resuming from it continues the run bit for bit.
 
 The evaluation log is a JSON-lines file with one line per finished evaluation (design key,
-fitness, diagnostics), fsynced line by line: a killed run loses at most the evaluations that
-were in flight. A truncated last line (the process died mid-write) is ignored on load and cut
-off before the next append.
+fitness, diagnostics and a checksum of the three), fsynced line by line: a killed run loses
+at most the evaluations that were in flight. A truncated last line (the process died
+mid-write) is ignored on load and cut off before the next append. The log is a cache: a
+damaged line (not JSON, or not matching its checksum) is left out and reported in
+:attr:`EvaluationLog.damaged`, and its design is evaluated again.
 """
 
 from __future__ import annotations
@@ -123,7 +125,9 @@ def load_checkpoint(path, config_key: str) -> dict[str, Any]:
     path = Path(path)
 
     def corrupted(why: str) -> CheckpointError:
-        return CheckpointError(f"checkpoint {path} is corrupted: {why}")
+        return CheckpointError(f"checkpoint {path} is corrupted: {why}. Delete it and run "
+                               "again without --resume: the run restarts from its seed and "
+                               "reuses the finished evaluations of its logs")
 
     raw = path.read_bytes()
     try:
@@ -177,19 +181,32 @@ def design_key(array) -> str:
     return f"{head}:{np.packbits(a.astype(np.uint8).ravel()).tobytes().hex()}"
 
 
+def _line_digest(key, fitness, diagnostics) -> str:
+    # diagnostics may hold NaN (an undefined Q): JSON's NaN token, as the line itself has
+    body = json.dumps({"key": key, "fitness": fitness, "diagnostics": diagnostics},
+                      sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(body.encode()).hexdigest()[:16]
+
+
 class EvaluationLog:
     """Append-only JSON-lines log of finished evaluations (a persistent fitness cache).
 
-    Each line is ``{"key": ..., "fitness": ..., "diagnostics": ...}``; a later line for the
-    same key wins. Opening the log cuts off a truncated last line left by a killed process.
+    Each line is ``{"key": ..., "fitness": ..., "diagnostics": ..., "sha256": ...}``; a
+    later line for the same key wins. Opening the log cuts off a truncated last line left
+    by a killed process.
 
     Args:
         path: the log file (created on the first append; its folder is created).
+
+    Attributes:
+        damaged: line numbers (1-based) that the last :meth:`load` left out because they
+            were damaged (a truncated last line is not counted: a kill leaves one).
     """
 
     def __init__(self, path):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.damaged: list[int] = []
         self._repair_tail()
 
     def _repair_tail(self) -> None:
@@ -207,10 +224,9 @@ class EvaluationLog:
         """Record one finished evaluation (written and fsynced before returning)."""
         if not isinstance(key, str) or not key:
             raise ValueError("an evaluation key must be a non-empty string")
-        line = json.dumps(
-            {"key": key, "fitness": _float_to_json(fitness), "diagnostics": diagnostics},
-            sort_keys=True,
-        )
+        fit = _float_to_json(fitness)
+        line = json.dumps({"key": key, "fitness": fit, "diagnostics": diagnostics,
+                           "sha256": _line_digest(key, fit, diagnostics)}, sort_keys=True)
         with open(self.path, "a", encoding="utf-8") as fh:
             fh.write(line + "\n")
             fh.flush()
@@ -219,11 +235,11 @@ class EvaluationLog:
     def load(self) -> dict[str, dict[str, Any]]:
         """The cache ``key -> {"fitness": float, "diagnostics": ...}``.
 
-        A malformed last line (truncated write) is skipped.
-
-        Raises:
-            CheckpointError: when a line other than the last one is malformed.
+        A truncated last line (a killed write) is skipped; any other damaged line (not
+        JSON, missing entries, or content that does not match its checksum) is skipped
+        and its number recorded in :attr:`damaged`.
         """
+        self.damaged = []
         if not self.path.exists():
             return {}
         lines = self.path.read_bytes().split(b"\n")
@@ -238,12 +254,14 @@ class EvaluationLog:
                 key, fit = rec["key"], _float_from_json(rec["fitness"])
                 if not isinstance(key, str):
                     raise TypeError("key is not a string")
-            except (UnicodeDecodeError, ValueError, KeyError, TypeError) as exc:
-                if last and not complete:
-                    break  # the process died while writing this line
-                raise CheckpointError(
-                    f"evaluation log {self.path} is corrupted: line {k + 1}: {exc}"
-                ) from None
+                digest = rec.get("sha256")  # absent in logs of earlier versions
+                if digest is not None and digest != _line_digest(key, rec["fitness"],
+                                                                  rec.get("diagnostics")):
+                    raise ValueError("checksum mismatch")
+            except (UnicodeDecodeError, ValueError, KeyError, TypeError, AttributeError):
+                if not (last and not complete):  # not the line a kill cut short
+                    self.damaged.append(k + 1)
+                continue
             cache[key] = {"fitness": fit, "diagnostics": rec.get("diagnostics")}
         return cache
 

@@ -212,25 +212,34 @@ class GridCondensation:
         canon = np.lexsort(tuple(k[keep][:, c] for c in (2, 1, 0)))
         kept = kept[canon]
         where = {dof: i for i, dof in enumerate(kept)}
-        sectors = []
-        for s in (1.0, -1.0):
-            sel = np.flatnonzero(~iface | (sig == s))  # a-only dofs, and the line's of this parity
-            scale = np.where(iface[sel], 1.0, np.sqrt(0.5))
+        n_a, nk = len(d), len(kept)
+        pools, coef = [], np.zeros((2, nk))
+        pos = np.zeros((2, nk), dtype=np.int64)
+        offset = 0
+        for q, s in enumerate((1.0, -1.0)):
+            sel = np.flatnonzero(~iface | (sig == s))  # a-only dofs, the line's of this parity
             elim = iface[sel] & ~outer[sel]
-            e, kp = np.flatnonzero(elim), np.flatnonzero(~elim)
+            sel = np.concatenate([sel[elim], sel[~elim]])  # eliminated first: slices below
+            ne = int(elim.sum())
+            scale = np.where(iface[sel], 1.0, np.sqrt(0.5))
+            gather = (sel[:, None] * n_a + sel[None, :]).ravel()
+            pools.append((gather, 2.0 * np.outer(scale, scale).ravel(), len(sel), ne))
             # the merged block's kept dofs in this sector's basis: coefficient and position
-            coef = np.zeros(len(kept))
-            pos = np.full(len(kept), len(kp))  # the padded zero
-            for j, loc in enumerate(kp):
-                dof = d[sel[loc]]
-                if iface[sel[loc]]:
-                    coef[where[dof]], pos[where[dof]] = 1.0, j
+            pos[q] = -1
+            for j, loc in enumerate(sel[ne:]):
+                dof = d[loc]
+                if iface[loc]:
+                    coef[q, where[dof]], pos[q, where[dof]] = 1.0, j
                 else:
-                    coef[where[dof]], pos[where[dof]] = np.sqrt(0.5), j
+                    coef[q, where[dof]], pos[q, where[dof]] = np.sqrt(0.5), j
                     img = where[perm[dof]]
-                    coef[img], pos[img] = s * sig[sel[loc]] * np.sqrt(0.5), j
-            sectors.append((sel, 2.0 * np.outer(scale, scale), e, kp, pos, np.outer(coef, coef)))
-        out = (sectors, kept)
+                    coef[q, img], pos[q, img] = s * sig[loc] * np.sqrt(0.5), j
+            nkq = len(sel) - ne
+            flat = np.where((pos[q][:, None] >= 0) & (pos[q][None, :] >= 0),
+                            offset + pos[q][:, None] * nkq + pos[q][None, :], -1)
+            pools[-1] = (*pools[-1], flat.ravel(), np.outer(coef[q], coef[q]).ravel())
+            offset += nkq * nkq
+        out = (pools, kept, offset)
         self._maps[key] = out
         return out
 
@@ -242,16 +251,20 @@ class GridCondensation:
         in either part the operator is twice a's, scaled by 1/sqrt(2) on the dofs off the
         mirror line.
         """
-        sectors, kept = self._mirror_merge_map(a, axis, shape)
-        S = np.zeros((len(kept), len(kept)), dtype=complex)
-        for sel, scale, e, kp, pos, coef in sectors:
-            A = a.S[0][np.ix_(sel, sel)] * scale
-            R = A[np.ix_(kp, kp)]
-            if len(e):
-                R = R - A[np.ix_(kp, e)] @ np.linalg.solve(A[np.ix_(e, e)], A[np.ix_(e, kp)])
-            R = np.pad(R, ((0, 1), (0, 1)))
-            S += coef * R[np.ix_(pos, pos)]
-        return _Batch(kept[None, :], S[None])
+        pools, kept, _ = self._mirror_merge_map(a, axis, shape)
+        flat_a = a.S[0].ravel()
+        parts = []
+        for gather, scale, n, ne, _, _ in pools:
+            A = (flat_a[gather] * scale).reshape(n, n)
+            R = A[ne:, ne:]
+            if ne:
+                R = R - A[ne:, :ne] @ np.linalg.solve(A[:ne, :ne], A[:ne, ne:])
+            parts.append(R.ravel())
+        pool = np.concatenate([*parts, np.zeros(1, dtype=complex)])
+        S = np.zeros(len(kept) ** 2, dtype=complex)
+        for _, _, _, _, flat, coef in pools:
+            S += coef * pool[flat]  # -1: the zero at the end
+        return _Batch(kept[None, :], S.reshape(1, len(kept), len(kept)))
 
     def _block(self, leaves: np.ndarray, shape, origins: np.ndarray) -> _Batch:
         """Schur complements of the blocks of ``shape`` (rows, cols) at pixel ``origins``."""

@@ -296,7 +296,13 @@ def run_optimization(cfg, opt: Optimization, *, comm, outdir, evaluator_factory,
     known: dict[str, dict] = {}
     if comm.rank == 0:
         for path in sorted(out.glob("evaluations-*.jsonl")):
-            known.update(EvaluationLog(path).load())
+            cached = EvaluationLog(path)
+            known.update(cached.load())
+            if cached.damaged and progress:
+                lines = ", ".join(map(str, cached.damaged[:10]))
+                more = ", ..." if len(cached.damaged) > 10 else ""
+                progress(f"warning: {path}: {len(cached.damaged)} damaged line(s) left out "
+                         f"(line {lines}{more}); those designs are evaluated again")
     log = EvaluationLog(out / f"evaluations-{color}.jsonl") if group.rank == 0 else None
     carry = None
     done_generations = 0
