@@ -76,6 +76,7 @@ def test_corrupt_mesh_cache_is_rebuilt(tmp_path):
         assert area == pytest.approx(first["areas"][name], rel=1e-12)
 
 
+@pytest.mark.slow
 def test_corrupt_condensed_cache_is_rebuilt(tmp_path, mesh_cache):
     from pncdolfinx.optimize.condensed import CondensedEvaluator
     from pncdolfinx.params import PML, Cavity, DeviceConfig, Resolution, Waveguide
@@ -526,9 +527,12 @@ run_optimization(DeviceConfig(), opt, comm=MPI.COMM_WORLD, outdir={str(out)!r},
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("where", ["optimizer", "remeshed"])
-def test_kill_during_the_final_spectrum_then_resume_is_exact(tmp_path, mesh_cache, where):
-    """kill -9 while ``pnc optimize`` sweeps the final spectrum; --resume gives the same."""
+def test_kill_during_the_final_spectra_then_resume_is_exact(tmp_path, mesh_cache):
+    """kill -9 in each final sweep of ``pnc optimize``; two --resume runs give the same.
+
+    The first kill comes in the sweep on the optimizer's model, the second in the sweep of
+    the remeshed device.
+    """
     import signal
     import time
 
@@ -545,19 +549,24 @@ seed = 3
         return [sys.executable, "-m", "pncdolfinx.cli", "optimize", str(cfg), "-o", str(out),
                 "--cache", str(mesh_cache), *extra]
 
+    def run_until(out, points, *extra):
+        proc = subprocess.Popen(cmd(out, *extra), stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE)
+        deadline = time.time() + 900
+        while time.time() < deadline and proc.poll() is None:
+            if points.exists() and len(points.read_bytes().splitlines()) >= 4:
+                break
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        assert proc.returncode == -signal.SIGKILL, proc.stderr.read().decode()[-2000:]
+
     ref = tmp_path / "ref"
     subprocess.run(cmd(ref), check=True, capture_output=True, timeout=900)
     out = tmp_path / "killed"
-    proc = subprocess.Popen(cmd(out), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    points = out / ("points.jsonl" if where == "optimizer" else "remeshed/points.jsonl")
-    deadline = time.time() + 900
-    while time.time() < deadline and proc.poll() is None:
-        if points.exists() and len(points.read_bytes().splitlines()) >= 4:
-            break
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    assert proc.returncode == -signal.SIGKILL, proc.stderr.read().decode()[-2000:]
+    run_until(out, out / "points.jsonl")
+    run_until(out, out / "remeshed" / "points.jsonl", "--resume")
+    assert not (out / "remeshed" / "spectrum.json").exists()  # really killed in that sweep
     subprocess.run(cmd(out, "--resume"), check=True, capture_output=True, timeout=900)
     for name in ("spectrum.json", "remeshed/spectrum.json"):
         a, b = (json.loads((d / name).read_text()) for d in (ref, out))
