@@ -571,3 +571,29 @@ seed = 3
     for name in ("spectrum.json", "remeshed/spectrum.json"):
         a, b = (json.loads((d / name).read_text()) for d in (ref, out))
         assert np.array_equal(a["W"], b["W"]) and np.allclose(a["T"], b["T"], rtol=1e-12)
+
+
+@pytest.mark.parametrize("damage", ["wrong number", "truncated"])
+def test_a_damaged_adjoint_checkpoint_is_refused(tmp_path, damage):
+    from mpi4py import MPI
+
+    from pncdolfinx.config import load_config
+    from pncdolfinx.optimize.adjoint import _save, run_adjoint
+    from pncdolfinx.optimize.checkpoint import CheckpointError
+    from pncdolfinx.optimize.run import Optimization
+
+    ckpt = tmp_path / "adjoint.npz"
+    _save(ckpt, np.full(21, 0.5), 1, 3, [{"iteration": 1, "J": 0.5}], "k",
+          {"design": None, "J": np.inf, "iteration": 0})
+    if damage == "wrong number":
+        with np.load(ckpt) as z:
+            arrays = dict(z)
+        arrays["x"][4] = 0.25  # valid file, wrong content
+        np.savez(ckpt, **arrays)
+    else:
+        ckpt.write_bytes(ckpt.read_bytes()[:200])
+    opt = Optimization(N=6, method="adjoint", W=0.5958)
+    with pytest.raises(CheckpointError, match=r"adjoint\.npz is (corrupted|unreadable).*delete"):
+        run_adjoint(load_config(SMALL), opt, comm=MPI.COMM_WORLD, outdir=tmp_path,
+                    resume=True, config_key="k")
+    assert not list(tmp_path.glob("*.tmp.npz"))

@@ -37,8 +37,11 @@ candidate, and scored by the same evaluator.
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
 import time
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -250,12 +253,18 @@ def _run(cfg, opt, out, ckpt, cache, resume, progress, config_key):
             raise CheckpointError(f"--resume: no adjoint checkpoint in {out}")
         try:
             d = np.load(ckpt)
+            if "sha256" in d.files and str(d["sha256"]) != _digest({k: d[k] for k in _SAVED}):
+                raise CheckpointError(f"{ckpt} is corrupted: its content does not match its "
+                                      "SHA-256; delete it and run again without --resume")
             if str(d["key"]) != config_key:
                 raise CheckpointError(f"{ckpt} belongs to another configuration")
             x, step0, inner0 = d["x"], int(d["step"]), int(d["inner"])
             history = json.loads(str(d["history"]))
-        except (OSError, ValueError, KeyError) as e:
-            raise CheckpointError(f"{ckpt} is unreadable ({e})") from e
+        except CheckpointError:
+            raise
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile) as e:
+            raise CheckpointError(f"{ckpt} is unreadable ({e}); delete it and run again "
+                                  "without --resume") from e
     elif ckpt.exists():
         raise CheckpointError(f"{out} already holds an adjoint run (adjoint.npz): use "
                               "--resume to continue it or choose another output folder")
@@ -341,9 +350,22 @@ def _run(cfg, opt, out, ckpt, cache, resume, progress, config_key):
                               iteration)
 
 
+_SAVED = ("x", "step", "inner", "history", "key", "binary", "binary_J", "binary_iteration")
+
+
+def _digest(arrays: dict) -> str:
+    h = hashlib.sha256()
+    for name in _SAVED:
+        a = np.ascontiguousarray(arrays[name])
+        h.update(name.encode() + str(a.dtype).encode() + str(a.shape).encode() + a.tobytes())
+    return h.hexdigest()
+
+
 def _save(path: Path, x, step, inner, history, key, binary) -> None:
-    tmp = path.with_suffix(".tmp.npz")
+    tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
     design = binary["design"] if binary["design"] is not None else np.zeros((0, 0))
-    np.savez(tmp, x=x, step=step, inner=inner, history=json.dumps(history), key=key,
-             binary=design, binary_J=binary["J"], binary_iteration=binary["iteration"])
+    arrays = {k: np.asarray(v) for k, v in dict(
+        x=x, step=step, inner=inner, history=json.dumps(history), key=key, binary=design,
+        binary_J=binary["J"], binary_iteration=binary["iteration"]).items()}
+    np.savez(tmp, sha256=_digest(arrays), **arrays)
     tmp.replace(path)
