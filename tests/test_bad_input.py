@@ -186,6 +186,14 @@ def test_optimizing_a_device_without_a_design_cell_is_refused(tmp_path, capsys):
     assert "no design cell to optimize" in capsys.readouterr().err
 
 
+def _bad_config_error(tmp_path, capsys, command: str, text: bytes) -> str:
+    """Run ``pnc COMMAND`` on a config of these bytes; it must exit 2: its stderr."""
+    cfg = tmp_path / "bad.toml"
+    cfg.write_bytes(text)
+    assert main([command, str(cfg), "-o", str(tmp_path / "o")]) == 2
+    return capsys.readouterr().err
+
+
 @pytest.mark.parametrize("command, text, match", [
     ("mesh", b"\xff\xfe[lattice]\n", "utf-8"),
     ("mesh", b"[lattice\nr_over_a = 0.4\n", "TOML"),
@@ -201,10 +209,7 @@ def test_optimizing_a_device_without_a_design_cell_is_refused(tmp_path, capsys):
     ("mesh", b"[nonsense]\na = 1\n", "nonsense"),
 ])
 def test_bad_configs_are_one_line(tmp_path, capsys, command, text, match):
-    cfg = tmp_path / "bad.toml"
-    cfg.write_bytes(text)
-    assert main([command, str(cfg), "-o", str(tmp_path / "o")]) == 2
-    err = capsys.readouterr().err
+    err = _bad_config_error(tmp_path, capsys, command, text)
     assert match.lower() in err.lower() and "Traceback" not in err, err
 
 
@@ -271,10 +276,7 @@ evaluator = "{evaluator}"
     ("mesh", b"[resolution]\nligament_elements = 1.5\n", "Resolution.ligament_elements"),
 ])
 def test_counts_are_called_integers_not_lattice_cells(tmp_path, capsys, command, text, match):
-    cfg = tmp_path / "bad.toml"
-    cfg.write_bytes(text)
-    assert main([command, str(cfg), "-o", str(tmp_path / "o")]) == 2
-    err = capsys.readouterr().err
+    err = _bad_config_error(tmp_path, capsys, command, text)
     assert match in err and "integer" in err and "lattice cells" not in err, err
     assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
 
@@ -285,10 +287,7 @@ def test_counts_are_called_integers_not_lattice_cells(tmp_path, capsys, command,
     (b"[waveguide]\nn_rows = true\n", "Waveguide.n_rows"),
 ])
 def test_wrong_types_are_one_line(tmp_path, capsys, text, match):
-    cfg = tmp_path / "bad.toml"
-    cfg.write_bytes(text)
-    assert main(["mesh", str(cfg), "-o", str(tmp_path / "o")]) == 2
-    err = capsys.readouterr().err
+    err = _bad_config_error(tmp_path, capsys, "mesh", text)
     assert match in err and "Traceback" not in err, err
 
 
