@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.pncdolfinx-installed
 
-.PHONY: demo test test-fast lint bench clean-cache
+.PHONY: demo test test-fast test-paper lint bench clean-cache
 
 $(STAMP): pyproject.toml tools/make-venv.sh
 	tools/make-venv.sh $(VENV)
@@ -18,12 +18,18 @@ demo: $(STAMP)
 	$(VENV)/bin/pnc mesh examples/spectrum_sh.toml -o results/demo
 	$(VENV)/bin/mpiexec -n 2 $(VENV)/bin/pnc spectrum examples/spectrum_sh.toml -o results/demo
 
+# two pytest workers (one per core of the CI machine, one BLAS thread each); the mesh
+# cache of a run is shared by its workers
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
-	$(PY) -m pytest -m "slow or not slow"
+	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PY) -m pytest -m "not paper" -n 2
 
 test-fast: $(STAMP)
 	$(PY) -m pytest
+
+# checks on the paper's full-size device (about an hour on 2 cores; not part of CI)
+test-paper: $(STAMP)
+	$(PY) -m pytest -m paper
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

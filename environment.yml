@@ -23,6 +23,7 @@ dependencies:
   - nlopt
   - threadpoolctl
   - pytest
+  - pytest-xdist
   - ruff
   - pyyaml
   - pip

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pncdolfinx.analysis.poles import pole_points
+from pncdolfinx.analysis.poles import Pole, pole_points
 from pncdolfinx.analysis.reflection import fit_bloch_waves
 from pncdolfinx.analysis.spectra import Resonance, find_resonances, refinement_points
 from pncdolfinx.geometry.devices import device_layout, family_of, normalization_layout
@@ -97,6 +97,12 @@ class DeviceModel:
         """Global number of dofs of the device model."""
         im = self.device.V.dofmap.index_map
         return int(im.size_global * self.device.V.dofmap.index_map_bs)
+
+    def modes(self, W_target: float, *, nev: int = 4) -> list:
+        """Complex-frequency modes of the device near W (cavity modes first)."""
+        from pncdolfinx.solvers.modes import complex_modes
+
+        return complex_modes(self.device, W_target, nev=nev)
 
     def evaluate(self, W: float) -> dict[str, float]:
         """Fluxes, cavity energy and output amplitude of device (and reference) at W.
@@ -235,6 +241,7 @@ class Spectrum:
     q_estimates: list[dict] = field(default_factory=list)
     R: np.ndarray | None = None
     poles: list[dict] = field(default_factory=list)
+    modes: list[dict] = field(default_factory=list)
 
     def to_dict(self) -> dict:
         """JSON-ready dict (the layout of ``spectrum.json``)."""
@@ -247,6 +254,7 @@ class Spectrum:
                 "seconds_per_frequency": self.seconds_per_frequency,
                 "R": self.R.tolist() if self.R is not None else None,
                 "poles": self.poles,
+                "modes": self.modes,
                 "definitions": {"T": "Phi_out(device) / Phi_out(reference lattice cell)",
                                 "R": "1 - Phi_in(device) / Phi_in(reference): the power "
                                      "reflected back through the input port",
@@ -333,20 +341,71 @@ def _spectral_estimates(spec: Spectrum, r: Resonance, curve: np.ndarray) -> dict
     return out
 
 
-def eigen_estimates(model: DeviceModel, spec: Spectrum, *, nev: int = 4) -> None:
-    """Add the complex-eigenfrequency Q of each resonance to ``spec.q_estimates``."""
-    from pncdolfinx.solvers.modes import ModeNotFoundError, complex_modes
+def eigen_estimates(model, spec: Spectrum, *, nev: int = 4, known=()) -> None:
+    """Add the complex-eigenfrequency Q of each resonance to ``spec.q_estimates``.
 
-    for est, r in zip(spec.q_estimates, spec.resonances, strict=True):
-        try:
-            modes = complex_modes(model.device, r.W0, nev=nev)
-        except ModeNotFoundError as e:
-            est["eigen"] = {"error": str(e)}
+    Args:
+        model: a model with ``modes(W, nev=...)`` (a :class:`DeviceModel` or a glued
+            device of the optimizer).
+        spec: the spectrum whose resonances get their estimate.
+        nev: eigenpairs per resonance.
+        known: modes computed before (the sampler's seeds); one within ten linewidths of a
+            resonance is used without a new eigensolve.
+    """
+    from pncdolfinx.solvers.modes import ModeNotFoundError
+
+    for i, (est, r) in enumerate(zip(spec.q_estimates, spec.resonances, strict=True)):
+        width = 10 * max(r.fwhm, 1e-9)
+        modes = [m for m in known if abs(m.W.real - r.W0) < width]
+        if not modes:
+            try:
+                modes = model.modes(r.W0, nev=nev)
+            except ModeNotFoundError as e:
+                est["eigen"] = {"error": str(e)}
+                continue
+        # a cavity mode belongs to the line nearest to it: two modes of one cavity can lie
+        # within ten linewidths of each other, and the maximum between their dips is no
+        # mode's line
+        near = [m for m in modes if abs(m.W.real - r.W0) < width and m.fraction >= 0.1]
+        mine = [m for m in near if _owner(m.W.real, spec.resonances) == i]
+        if near and not mine:
+            est["eigen"] = {"error": "no cavity mode of its own (the nearest belongs to "
+                                     "another line)"}
             continue
-        near = [m for m in modes if abs(m.W.real - r.W0) < 10 * max(r.fwhm, 1e-9)]
-        m = max(near, key=lambda m: m.fraction) if near else min(
-            modes, key=lambda m: abs(m.W.real - r.W0))
+        m = min(mine or modes, key=lambda m: abs(m.W.real - r.W0))
         est["eigen"] = {"W0": m.W.real, "Q": m.Q, "cavity_fraction": m.fraction}
+
+
+def eigen_seeds(model, sweep: Sweep, resonances, *, nev: int = 4,
+                min_fraction: float = 0.1) -> list:
+    """Cavity modes in the sweep's window: where the sampler must look, seen or not.
+
+    The complex eigenfrequencies about the window's centre and about every resonance found
+    so far; a mode in the window with at least ``min_fraction`` of its energy in the cavity
+    and Q below ``sweep.max_q`` is a resonance of the spectrum, however narrow.
+
+    Returns:
+        The modes (each once), by frequency.
+    """
+    from pncdolfinx.solvers.modes import ModeNotFoundError
+
+    span = sweep.W_max - sweep.W_min
+    targets = [0.5 * (sweep.W_min + sweep.W_max)]
+    for r in resonances:
+        if all(abs(r.W0 - t) > 0.05 * span for t in targets):
+            targets.append(r.W0)
+    found = []
+    for t in targets:
+        try:
+            modes = model.modes(t, nev=nev)
+        except ModeNotFoundError:
+            continue
+        for m in modes:
+            if (sweep.W_min <= m.W.real <= sweep.W_max and m.Q <= sweep.max_q
+                    and m.fraction >= min_fraction
+                    and all(abs(m.W.real - o.W.real) > 1e-3 * m.W.real / m.Q for o in found)):
+                found.append(m)
+    return sorted(found, key=lambda m: m.W.real)
 
 
 def _poles(points: list[dict], sweep: Sweep):
@@ -357,6 +416,40 @@ def _poles(points: list[dict], sweep: Sweep):
     if len(pts) < 6:
         return []
     return fit_poles(*_amplitude(pts), sweep.W_min, sweep.W_max, max_q=sweep.max_q)
+
+
+def _owner(W0: float, resonances) -> int:
+    """Index of the resonance (line of T) nearest to a pole or mode at W0."""
+    return int(np.argmin([abs(r.W0 - W0) for r in resonances]))
+
+
+def _pole_estimates(spec: Spectrum, poles: list) -> None:
+    """Give each line of T the pole of the global AAA fit that belongs to it.
+
+    The fit of the whole sweep separates overlapping resonances, which a fit around one
+    line cannot: its pole replaces the local ``rational`` estimate. A line that owns no
+    pole while the fit has poles (the maximum between two close dips) is marked
+    ``own_pole = False``.
+    """
+    if not poles or not spec.resonances:
+        return
+    for i, est in enumerate(spec.q_estimates):
+        mine = [p for p in poles if _owner(p.W0, spec.resonances) == i]
+        if not mine:
+            est["own_pole"] = False
+            continue
+        r = spec.resonances[i]
+        p = min(mine, key=lambda p: abs(p.W0 - r.W0))
+        est["own_pole"] = True
+        est["rational"] = {"W0": p.W0, "Q": p.Q, "strength": p.strength,
+                           "samples_in_fwhm": p.samples_in_fwhm, "fit": "whole sweep"}
+
+
+def _mode_poles(modes, W) -> list[Pole]:
+    """Complex eigenfrequencies as poles, with the samples of W in their FWHM."""
+    W = np.asarray(W, dtype=float)
+    return [Pole(m.W.real, m.Q, float("nan"),
+                 int(np.sum(np.abs(W - m.W.real) <= 0.5 * m.W.real / m.Q))) for m in modes]
 
 
 def _amplitude(pts: list[dict]) -> tuple[np.ndarray, np.ndarray]:
@@ -471,35 +564,63 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
     extra = np.asarray(extra_W, dtype=float).ravel()
     run(np.unique(np.concatenate([np.linspace(sweep.W_min, sweep.W_max, sweep.n_points),
                                   extra[(extra >= sweep.W_min) & (extra <= sweep.W_max)]])))
-    while len(points) < sweep.max_solves:
+    def refine() -> None:
+        while len(points) < sweep.max_solves:
+            spec = _assemble(points, sweep.polarization, sweep, model.dofs, 0.0,
+                             estimates=False)
+            new = refinement_points(spec.W, spec.resonances,
+                                    min_samples=sweep.min_fwhm_samples, max_q=sweep.max_q)
+            if not len(new):
+                # |T| shows nothing more to resolve: the poles of the complex output
+                # amplitude find the resonances it does not show (a narrow one beside or
+                # inside a broad one); a pole on a resonance the |T| analysis resolved
+                # needs nothing more
+                seen = [r for r in spec.resonances
+                        if r.samples_in_fwhm >= sweep.min_fwhm_samples]
+                poles = [p for p in _poles(points, sweep)
+                         if not any(abs(p.W0 - r.W0) < max(r.fwhm, p.fwhm) for r in seen)]
+                poles += _mode_poles(modes, spec.W)
+                new = pole_points(spec.W, poles, min_samples=sweep.min_fwhm_samples)
+                new = new[(new >= sweep.W_min) & (new <= sweep.W_max)]
+            new = new[(new > 0)]
+            if not len(new) or all(round(float(w), 12) in done for w in new):
+                return
+            run(new)
+
+    modes: list = []  # the cavity modes in the window, once computed
+    refine()
+    if sweep.eigen and hasattr(model, "modes"):
+        # the complex eigenfrequencies show the resonances no sample has come near yet
         spec = _assemble(points, sweep.polarization, sweep, model.dofs, 0.0, estimates=False)
-        new = refinement_points(spec.W, spec.resonances, min_samples=sweep.min_fwhm_samples,
-                                max_q=sweep.max_q)
-        if not len(new):
-            # |T| shows nothing more to resolve: the poles of the complex output amplitude
-            # find the resonances it does not show (a narrow one beside or inside a broad
-            # one); a pole on a resonance the |T| analysis resolved needs nothing more
-            seen = [r for r in spec.resonances if r.samples_in_fwhm >= sweep.min_fwhm_samples]
-            poles = [p for p in _poles(points, sweep)
-                     if not any(abs(p.W0 - r.W0) < max(r.fwhm, p.fwhm) for r in seen)]
-            new = pole_points(spec.W, poles, min_samples=sweep.min_fwhm_samples)
-            new = new[(new >= sweep.W_min) & (new <= sweep.W_max)]
-        new = new[(new > 0)]
-        if not len(new) or all(round(float(w), 12) in done for w in new):
-            break
-        run(new)
+        if progress:
+            progress("complex eigenfrequencies in the window (seeds for the sampler)")
+        modes = eigen_seeds(model, sweep, spec.resonances)
+        for m in modes:
+            if progress:
+                progress(f"  cavity mode W = {m.W.real:.7f}, Q = {m.Q:.4g}, "
+                         f"{100 * m.fraction:.0f}% of its energy in the cavity")
+        refine()
     seconds = float(np.mean(timings)) if timings else 0.0
     spec = _assemble(points, sweep.polarization, sweep, model.dofs, seconds)
-    spec.poles = [p.to_dict(sweep.min_fwhm_samples) for p in _poles(points, sweep)]
+    poles = _poles(points, sweep)
+    spec.poles = [p.to_dict(sweep.min_fwhm_samples) for p in poles]
+    _pole_estimates(spec, poles)
     for p in spec.poles:
         if not p["resolved"] and progress:
             progress(f"unresolved resonance: pole at W0 = {p['W0']:.7f}, Q = {p['Q']:.4g} "
                      f"has {p['samples_in_fwhm']} samples in its FWHM (budget of "
                      f"{sweep.max_solves} spent): raise max_solves or narrow the range")
-    if sweep.eigen and spec.resonances:
+    spec.modes = [{**m.to_dict(), **p.to_dict(sweep.min_fwhm_samples)}
+                  for m, p in zip(modes, _mode_poles(modes, spec.W), strict=True)]
+    for p in spec.modes:
+        if not p["resolved"] and progress:
+            progress(f"unresolved resonance: cavity mode at W0 = {p['W0']:.7f}, Q = "
+                     f"{p['Q']:.4g} has {p['samples_in_fwhm']} samples in its FWHM: raise "
+                     "max_solves or narrow the range")
+    if sweep.eigen and spec.resonances and hasattr(model, "modes"):
         if progress:
             progress(f"complex eigenfrequencies near {len(spec.resonances)} resonance(s)")
-        eigen_estimates(model, spec)
+        eigen_estimates(model, spec, known=modes)
     for r, est in zip(spec.resonances, spec.q_estimates, strict=True):
         est["agreement"] = q_agreement(est, r, sweep.min_fwhm_samples)
     return spec
@@ -515,6 +636,10 @@ def q_agreement(est: dict, r: Resonance, min_samples: int, tol: float = 0.2) -> 
     qs = {k: est[k]["Q"] for k in ("fwhm", "fano", "rational", "intensity", "eigen")
           if isinstance(est.get(k), dict) and "Q" in est[k] and est[k]["Q"] > 0}
     spread = max(qs.values()) / min(qs.values()) - 1 if len(qs) > 1 else 0.0
+    if est.get("own_pole") is False:
+        return {"spread": spread, "flag": True, "trust": "none", "Q": None,
+                "why": "no pole of its own: an interference extremum between neighbouring "
+                       "resonances (their poles carry the Q)"}
     if "eigen" in qs:
         trust, why = "eigen", "the complex eigenfrequency of the model needs no sampling"
     elif "rational" in qs and r.samples_in_fwhm >= min_samples:

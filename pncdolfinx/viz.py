@@ -311,6 +311,10 @@ def plot_spectrum(data: dict, out: str | Path, *, title: str = "") -> Path:
     for p in unresolved:
         ax.axvline(p["W0"], color="#ff7f0e", ls=":", lw=1.0)
         rows.append(f"?  {p['W0']:.7f}  Q {p['Q']:.4g}  unresolved pole")
+    for m in data.get("modes", []):
+        if not m.get("resolved", True):
+            ax.axvline(m["W0"], color="#9467bd", ls=":", lw=1.0)
+            rows.append(f"?  {m['W0']:.7f}  Q {m['Q']:.4g}  unresolved cavity mode")
     if rows:
         ax.text(0.99, 0.02, "\n".join(rows), transform=ax.transAxes, ha="right", va="bottom",
                 multialignment="left",

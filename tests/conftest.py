@@ -16,8 +16,32 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="session")
 def mesh_cache(tmp_path_factory):
-    """A mesh cache folder shared by the tests of one session."""
-    return tmp_path_factory.mktemp("meshes")
+    """A mesh cache folder shared by the tests of one run (and by its xdist workers).
+
+    Cache entries are written under per-process names and renamed into place, so workers
+    building the same entry at once do not collide.
+    """
+    if os.environ.get("PYTEST_XDIST_WORKER") is None:
+        return tmp_path_factory.mktemp("meshes")
+    shared = tmp_path_factory.getbasetemp().parent / "meshes"
+    shared.mkdir(exist_ok=True)
+    return shared
+
+
+def tiny_filter(N: int = 2, design=None):
+    """The smallest drop filter (5 x 5 cells with 2-cell PMLs, h_bulk = 0.25a): 5e4 dofs.
+
+    For checks that hold on any device (exact gradients, algebraic identities): its
+    cavity leaks (the filled cell's mode has Q ~ 60), and a solve takes a fraction of the
+    small optimization device's.
+    """
+    from pncdolfinx.params import PML, Cavity, DeviceConfig, Ports, Resolution, Waveguide
+
+    return DeviceConfig(waveguide=Waveguide(n_cols=5, n_rows=2),
+                        cavity=Cavity(N=N, H=1, design=design),
+                        pml=PML(left=2, right=2, bottom=1, top=1),
+                        ports=Ports(source_x=0.5, gamma_in_x=1.5, gamma_out_x=1.5,
+                                    sigma_length=1.0), resolution=Resolution(h_bulk=0.25))
 
 
 def small_optimize_toml(N: int, optimize: str, *, resolution: str = "") -> str:
@@ -43,6 +67,36 @@ top = 1
 [resolution]
 h_bulk = 0.2
 {resolution}
+[optimize]
+{optimize}
+"""
+
+
+def tiny_optimize_toml(N: int, optimize: str) -> str:
+    """Config of :func:`tiny_filter` with an ``[optimize]`` table.
+
+    For the robustness checks of ``pnc optimize`` (kills, resumes, caches), which hold on
+    any device.
+    """
+    return f"""
+[waveguide]
+n_rows = 2
+n_cols = 5
+[cavity]
+N = {N}
+H = 1
+[pml]
+left = 2
+right = 2
+bottom = 1
+top = 1
+[ports]
+source_x = 0.5
+gamma_in_x = 1.5
+gamma_out_x = 1.5
+sigma_length = 1.0
+[resolution]
+h_bulk = 0.25
 [optimize]
 {optimize}
 """

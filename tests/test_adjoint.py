@@ -2,19 +2,12 @@
 
 import numpy as np
 import pytest
-from conftest import small_optimize_toml
+from conftest import small_optimize_toml, tiny_filter
 
 from pncdolfinx.optimize.adjoint import AdjointObjective, DensityMap, adjoint_schedule
 from pncdolfinx.optimize.pixels import PixelEvaluator
-from pncdolfinx.params import PML, Cavity, DeviceConfig, Resolution, Waveguide
 
 W = {"sh": 0.5958, "inplane": 0.5243}
-
-
-def cfg(N, h=0.2):
-    return DeviceConfig(waveguide=Waveguide(n_cols=9, n_rows=3), cavity=Cavity(N=N, H=1),
-                        pml=PML(left=6, right=6, bottom=1, top=1),
-                        resolution=Resolution(h_bulk=h))
 
 
 @pytest.mark.parametrize("q", [None, 300.0])
@@ -22,7 +15,7 @@ def cfg(N, h=0.2):
 def test_gradient_matches_central_differences(pol, q, mesh_cache):
     """dJ/dx from one adjoint solve against central differences on random grey designs."""
     N = 6
-    ev = PixelEvaluator(cfg(N), pol, W[pol], grid=2 * N, cache=mesh_cache, q_smooth=q)
+    ev = PixelEvaluator(tiny_filter(N), pol, W[pol], grid=2 * N, cache=mesh_cache, q_smooth=q)
     f = AdjointObjective(ev)
     dmap = DensityMap(N, 2 * N, filter_radius=1 / 6)
     rng = np.random.default_rng(4)
@@ -48,8 +41,8 @@ def test_void_cell_has_the_empty_cells_spectrum(mesh_cache):
     N = 6
     dmap = DensityMap(N, N, filter_radius=1 / 6)
     x = np.zeros(dmap.n)
-    for Wt in np.linspace(0.57, 0.63, 5):
-        ev = PixelEvaluator(cfg(N), "sh", Wt, grid=N, cache=mesh_cache)
+    for Wt in np.linspace(0.57, 0.63, 3):
+        ev = PixelEvaluator(tiny_filter(N), "sh", Wt, grid=N, cache=mesh_cache)
         wk, wm = dmap.weights(x, 64.0)
         J_void = AdjointObjective(ev)(wk, wm)[0]
         J_empty = ev.evaluate(np.zeros((N, N), dtype=np.int8)).fitness

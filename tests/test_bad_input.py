@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, mpiexec, small_optimize_toml
+from conftest import ROOT, mpiexec, tiny_filter, tiny_optimize_toml
 
 from pncdolfinx.cli import main
 
@@ -79,11 +79,7 @@ def test_corrupt_mesh_cache_is_rebuilt(tmp_path):
 @pytest.mark.slow
 def test_corrupt_condensed_cache_is_rebuilt(tmp_path, mesh_cache):
     from pncdolfinx.optimize.condensed import CondensedEvaluator
-    from pncdolfinx.params import PML, Cavity, DeviceConfig, Resolution, Waveguide
-
-    cfg = DeviceConfig(waveguide=Waveguide(n_cols=9, n_rows=3), cavity=Cavity(N=6, H=1),
-                       pml=PML(left=6, right=6, bottom=1, top=1),
-                       resolution=Resolution(h_bulk=0.2))
+    cfg = tiny_filter(6)
     d = np.ones((6, 6), dtype=np.int8)
     E = CondensedEvaluator(cfg, "sh", 0.5958, cache=tmp_path).evaluate(d).E
     entry = next(tmp_path.glob("condensed-*.npz"))
@@ -251,7 +247,7 @@ def test_two_evaluation_groups_with_a_cold_cache(tmp_path, evaluator):
     if exe is None:
         pytest.skip("mpiexec not found")
     cfg = tmp_path / "o.toml"
-    cfg.write_text(small_optimize_toml(6, f"""W = 0.5958
+    cfg.write_text(tiny_optimize_toml(6, f"""W = 0.5958
 N = 6
 generations = 2
 refine_generations = 1
@@ -343,11 +339,7 @@ def test_truncated_or_garbage_mesh_cache_is_rebuilt(tmp_path, damage):
 @pytest.mark.slow
 def test_flipped_bytes_in_the_condensed_cache_are_caught(tmp_path, mesh_cache):
     from pncdolfinx.optimize.condensed import CondensedEvaluator
-    from pncdolfinx.params import PML, Cavity, DeviceConfig, Resolution, Waveguide
-
-    cfg = DeviceConfig(waveguide=Waveguide(n_cols=9, n_rows=3), cavity=Cavity(N=6, H=1),
-                       pml=PML(left=6, right=6, bottom=1, top=1),
-                       resolution=Resolution(h_bulk=0.2))
+    cfg = tiny_filter(6)
     d = np.ones((6, 6), dtype=np.int8)
     E = CondensedEvaluator(cfg, "sh", 0.5958, cache=tmp_path).evaluate(d).E
     entry = next(tmp_path.glob("condensed-*.npz"))
@@ -408,7 +400,7 @@ def _driver():
 
 def test_checkpoint_that_is_a_directory_is_one_line(tmp_path, capsys):
     cfg = tmp_path / "o.toml"
-    cfg.write_text(small_optimize_toml(6, "W = 0.5958\nN = 6\ngenerations = 1\n"))
+    cfg.write_text(tiny_optimize_toml(6, "W = 0.5958\nN = 6\ngenerations = 1\n"))
     out = tmp_path / "out"
     (out / "checkpoint.json").mkdir(parents=True)
     assert main(["optimize", str(cfg), "-o", str(out), "--resume", "--no-spectrum",
@@ -536,7 +528,7 @@ def test_kill_during_the_final_spectra_then_resume_is_exact(tmp_path, mesh_cache
     import time
 
     cfg = tmp_path / "o.toml"
-    cfg.write_text(small_optimize_toml(6, """W = 0.5958
+    cfg.write_text(tiny_optimize_toml(6, """W = 0.5958
 N = 6
 generations = 2
 refine_generations = 0

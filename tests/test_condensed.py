@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from conftest import small_optimize_toml
+from conftest import small_optimize_toml, tiny_filter
 
 from pncdolfinx.optimize.condensed import CondensedEvaluator
 from pncdolfinx.optimize.evaluate import FullEvaluator
@@ -30,7 +30,7 @@ def feasible(N, n, seed):
 @pytest.mark.parametrize("pol", ["sh", "inplane"])
 @pytest.mark.parametrize("N", [30, 60])
 def test_condensed_equals_glued_full_solve(pol, N, mesh_cache):
-    ev = CondensedEvaluator(cfg(N), pol, W[pol], cache=mesh_cache)
+    ev = CondensedEvaluator(tiny_filter(N), pol, W[pol], cache=mesh_cache)
     for d in [*feasible(N, 2, seed=N), np.ones((N, N), dtype=np.int8)]:
         res = ev.evaluate(d)
         E, phi_out = ev.glued_solve(d)
@@ -74,11 +74,11 @@ def test_glued_device_sweeps_the_optimizers_discretization(pol, mesh_cache):
 
 
 def test_precomputation_is_cached(mesh_cache):
-    a = CondensedEvaluator(cfg(30), "sh", W["sh"], cache=mesh_cache)
-    b = CondensedEvaluator(cfg(30), "sh", W["sh"], cache=mesh_cache)
+    a = CondensedEvaluator(tiny_filter(30), "sh", W["sh"], cache=mesh_cache)
+    b = CondensedEvaluator(tiny_filter(30), "sh", W["sh"], cache=mesh_cache)
     assert b.precompute_info["cached"]
     assert np.array_equal(a.S, b.S) and np.array_equal(a.X_mon, b.X_mon)
-    c = CondensedEvaluator(cfg(30), "sh", W["sh"] * 1.001, cache=mesh_cache)
+    c = CondensedEvaluator(tiny_filter(30), "sh", W["sh"] * 1.001, cache=mesh_cache)
     assert not c.precompute_info["cached"]  # another frequency: another precomputation
 
 

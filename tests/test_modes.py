@@ -1,9 +1,11 @@
 """Complex-frequency cavity modes: symmetry, Q against spectral estimates, errors, CLI."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
+from conftest import tiny_filter
 
 from pncdolfinx.analysis.symmetry import symmetry_characters
 from pncdolfinx.cli import main
@@ -82,6 +84,40 @@ def test_eigenvalue_q_agrees_with_spectral_q(mesh_cache, tmp_path):
     assert res.samples_in_fwhm >= 5
     saved = json.loads(spec.save(tmp_path / "s.json").read_text())
     assert saved["q_estimates"][0]["eigen"]["Q"] == pytest.approx(q_eig)
+
+
+@pytest.mark.slow
+def test_optimizers_model_has_its_own_eigenfrequencies(mesh_cache, tmp_path):
+    """The glued (pixel) model's complex eigenfrequency is the pole of its own spectrum.
+
+    Its sweep is seeded by it and reports it resolved; against the remeshed device the
+    filled cell's mode agrees within the discretization error.
+    """
+    from pncdolfinx.optimize.pixels import PixelEvaluator
+    from pncdolfinx.spectrum import DeviceModel, compute_spectrum
+
+    # the smallest drop filter: its filled-cell mode leaks (Q ~ 60), which suffices here
+    cfg = tiny_filter(2, np.ones((2, 2)))
+    N = 6
+    solid = np.ones((N, N), dtype=np.int8)
+    ev = PixelEvaluator(replace(cfg, cavity=Cavity(N=N, H=1)), "sh", 0.596, grid=N,
+                        cache=mesh_cache)
+    glued = ev.glued_device(solid)
+    mode = glued.modes(0.596, nev=4)[0]
+    assert mode.fraction > 0.3 and 30 < mode.Q < 300
+    w0, gamma = mode.W.real, mode.W.real / mode.Q
+    sweep = Sweep(W_min=w0 - 3 * gamma, W_max=w0 + 3 * gamma, n_points=9, max_solves=24)
+    spec = compute_spectrum(cfg, sweep, model=glued, outdir=tmp_path)
+    assert spec.modes and spec.modes[0]["W_real"] == pytest.approx(w0, rel=1e-9)
+    assert spec.modes[0]["resolved"]
+    # the AAA pole of the sampled output amplitude: the same pole, found another way
+    pole = min(spec.poles, key=lambda p: abs(p["W0"] - w0))
+    assert pole["W0"] == pytest.approx(w0, rel=1e-6)
+    assert pole["Q"] == pytest.approx(mode.Q, rel=1e-3)
+    full = complex_modes(DeviceModel(cfg, "sh", cache=mesh_cache, reference=False).device,
+                         0.596, nev=4)[0]
+    assert full.W.real == pytest.approx(w0, rel=2e-3)  # the remeshed device: within the
+    assert full.Q == pytest.approx(mode.Q, rel=0.05)  # discretization error
 
 
 def test_target_outside_gap_and_no_mode(mesh_cache, tmp_path):

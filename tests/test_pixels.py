@@ -4,6 +4,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from conftest import tiny_filter
 
 from pncdolfinx.geometry.layouts import Rect
 from pncdolfinx.optimize.condensed import CondensedEvaluator
@@ -120,7 +121,7 @@ def test_upsample_keeps_blocks():
 @pytest.mark.parametrize("pol", ["sh", pytest.param("inplane", marks=pytest.mark.slow)])
 def test_pixel_evaluator_equals_the_glued_solve(pol, mesh_cache):
     """Condensed pixel solve = direct solve of the exterior glued to the pixel mesh."""
-    ev = PixelEvaluator(cfg(6), pol, W[pol], grid=12, cache=mesh_cache)
+    ev = PixelEvaluator(tiny_filter(6), pol, W[pol], grid=12, cache=mesh_cache)
     for d in [*random_feasible_designs(6, 2, seed=3), np.ones((6, 6), dtype=np.int8)]:
         f = ev.prepare(d)[0]
         res = ev.evaluate(f)
@@ -157,8 +158,8 @@ def test_pixel_and_gmsh_cavities_agree_within_discretisation(pol, mesh_cache):
 def test_refined_design_keeps_its_fitness(mesh_cache):
     """A stage-1 design and its 2 x 2 refinement are the same pixels on the 2N grid."""
     N = 6
-    ev1 = PixelEvaluator(cfg(N), "sh", W["sh"], grid=2 * N, cache=mesh_cache)
-    ev2 = PixelEvaluator(replace(cfg(N), cavity=Cavity(N=2 * N, H=1)), "sh", W["sh"],
+    ev1 = PixelEvaluator(tiny_filter(N), "sh", W["sh"], grid=2 * N, cache=mesh_cache)
+    ev2 = PixelEvaluator(tiny_filter(2 * N), "sh", W["sh"],
                          grid=2 * N, cache=mesh_cache)
     assert ev1._key() == ev2._key()  # one exterior, one precomputation for both stages
     for d in random_feasible_designs(N, 3, seed=5):
@@ -179,7 +180,7 @@ def test_ga_continues_across_stages_with_the_pixel_evaluator(tmp_path, mesh_cach
 
     opt = Optimization(polarization="sh", W=W["sh"], N=6, generations=3, refine_generations=2,
                        population=6, seed=1, evaluator="pixel")
-    res = run_optimization(cfg(6), opt, comm=MPI.COMM_WORLD, outdir=tmp_path,
+    res = run_optimization(tiny_filter(6), opt, comm=MPI.COMM_WORLD, outdir=tmp_path,
                            evaluator_factory=evaluator_factory(mesh_cache), config_key="k")
     hist = json.loads((tmp_path / "history.json").read_text())
     assert hist["stage"] == 1 and hist["N"] == 12

@@ -49,3 +49,73 @@ def test_spurious_poles_of_noise_are_dropped():
     W = np.linspace(0.6, 0.61, 30)
     t = 1.0 + 0.01 * (W - 0.6) + 1e-9 * rng.standard_normal(30)
     assert fit_poles(W, t, 0.6, 0.61) == []
+
+
+class TwoPoleModel:
+    """A stand-in device: transmission ``two_poles`` plus a third, weakly coupled mode.
+
+    The third mode (Q 3e5) carves a dip of 1e-4 only: the |T| analysis and the AAA fit
+    drop it, but it is a cavity mode, and its complex eigenfrequency is known (``modes``).
+    """
+
+    comm = None
+    dofs = 1
+    W3, Q3 = W0 * (1 - 1.7e-3), 3e5
+
+    def __init__(self):
+        from mpi4py import MPI
+
+        self.comm = MPI.COMM_SELF
+        self.solves = 0
+        self.eigensolves = 0
+
+    def t(self, W):
+        p3 = self.W3 + 0.5j * self.W3 / self.Q3
+        return two_poles(W) - 1e-4 * (self.W3 / self.Q3) / (2j * (W - p3))
+
+    def evaluate(self, W):
+        self.solves += 1
+        t = complex(self.t(W))
+        return {"W": W, "phi_in": 1.0, "phi_out": abs(t) ** 2, "E": abs(t) ** 2,
+                "phi_in_ref": 1.0, "phi_out_ref": 1.0, "u_out_re": t.real,
+                "u_out_im": t.imag, "u_out_re_ref": 1.0, "u_out_im_ref": 0.0}
+
+    def modes(self, W_target, nev=4):
+        from pncdolfinx.params import omega_hat_from_W
+        from pncdolfinx.solvers.modes import make_mode
+
+        self.eigensolves += 1
+        poles = [(W0, 1e4), (W0 * (1 + 1e-4), 1e5), (self.W3, self.Q3)]
+        return [make_mode(complex(omega_hat_from_W(w)) * (1 - 0.5j / q), 0.9, None)
+                for w, q in poles]
+
+
+def test_complex_eigenfrequencies_seed_the_sampler():
+    """A mode the samples do not show is sampled anyway, and reported resolved."""
+    from pncdolfinx.params import DeviceConfig, Sweep
+    from pncdolfinx.spectrum import compute_spectrum
+
+    model = TwoPoleModel()
+    sweep = Sweep(polarization="sh", W_min=W0 * 0.997, W_max=W0 * 1.003, n_points=13,
+                  max_solves=80)
+    spec = compute_spectrum(DeviceConfig(), sweep, model=model)
+    assert model.solves <= 80 and model.eigensolves >= 1
+    assert [m["Q"] for m in spec.modes] == pytest.approx([3e5, 1e4, 1e5])
+    assert all(m["resolved"] for m in spec.modes), spec.modes
+    weak = spec.modes[0]
+    assert weak["samples_in_fwhm"] >= 5
+    # without the eigenfrequencies nothing is sampled near the weak mode
+    blind = compute_spectrum(DeviceConfig(), sweep, model=_NoModes(TwoPoleModel()))
+    W = np.array(blind.W)
+    assert np.sum(np.abs(W - weak["W0"]) <= 0.5 * weak["fwhm"]) == 0
+
+
+class _NoModes:
+    """The same model without its eigenfrequencies."""
+
+    def __init__(self, model):
+        self.m = model
+        self.comm, self.dofs = model.comm, model.dofs
+
+    def evaluate(self, W):
+        return self.m.evaluate(W)

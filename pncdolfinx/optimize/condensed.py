@@ -441,6 +441,7 @@ class GluedDevice:
             np.asarray(design))
         self.glue = _Glue(ev, bnd, match, inner)
         self.K_e, self.M_e = _to_scipy(ev.ext.K), _to_scipy(ev.ext.M)
+        self._lu = None
         self.reference = None
         if reference:
             self.reference = reference_problem(ev.cfg, ev.polarization, comm=self.comm,
@@ -452,10 +453,58 @@ class GluedDevice:
         return self.glue.size
 
     def solve(self, omega: float) -> np.ndarray:
-        """Glued solution at omega (exterior dofs first, then the cavity interior)."""
-        A = self.glue.matrix(self.K_e - omega**2 * self.M_e, self.K_c - omega**2 * self.M_c)
-        b = self.ev.ext.b.array
-        return _mumps_solve(A, self.glue.rhs(b))
+        """Glued solution at omega (exterior dofs first, then the cavity interior).
+
+        K - omega^2 M keeps one pattern across a sweep and is complex symmetric: MUMPS
+        analyses it once and factors it as L D L^T at every frequency.
+        """
+        if self._lu is None:
+            from pncdolfinx.solvers.lu import PatternLU
+
+            K = self.glue.matrix(self.K_e, self.K_c)
+            M = self.glue.matrix(self.M_e, self.M_c)
+            pattern = (abs(K) + abs(M)).tocsr()
+            pattern.sort_indices()
+            self._kd, self._md = (_on_pattern(A, pattern) for A in (K, M))
+            self._lu = PatternLU(pattern.indptr, pattern.indices, symmetric=True, amd=False)
+        self._lu.factor(self._kd - omega**2 * self._md)
+        return self._lu.solve(self.glue.rhs(self.ev.ext.b.array))
+
+    def modes(self, W_target: float, *, nev: int = 4, window: float = 0.02) -> list:
+        """Complex-frequency modes of the glued system near W (serial SLEPc, MUMPS).
+
+        The same eigenproblem K x = omega^2 M x as
+        :func:`pncdolfinx.solvers.modes.complex_modes` on this discretization; a mode's
+        ``fraction`` is its share of int |u|^2 (physical region) in the cavity cell, and
+        its field is ``(exterior, cavity)`` as :attr:`last_field`.
+        """
+        import dolfinx.fem
+
+        from pncdolfinx.solvers.lu import scipy_to_petsc
+        from pncdolfinx.solvers.modes import _energy, eigenpairs, make_mode, rank_modes
+
+        K = scipy_to_petsc(self.glue.matrix(self.K_e, self.K_c))
+        M = scipy_to_petsc(self.glue.matrix(self.M_e, self.M_c))
+        ext = self.ev.ext
+        physical = [g for g in ext.dm.cell_groups if not g.startswith("pml_")]
+        modes = []
+        try:
+            pairs = eigenpairs(K, M, self.comm, W_target, nev=nev)
+        finally:
+            K.destroy()
+            M.destroy()
+        for omega, x in pairs:
+            f = dolfinx.fem.Function(ext.V, name="mode")
+            f.x.array[:] = x[: self.glue.n_e]
+            u_c = self.glue.cavity_values(x)
+            e_cav = float(np.real(np.conj(u_c) @ (self.M_c @ u_c)))
+            total = e_cav + _energy(ext, f, physical)
+            peak = float(np.max(np.abs(x)))
+            f.x.array[:] /= peak
+            fc = dolfinx.fem.Function(self.V_c, name="mode")
+            fc.x.array[:] = u_c / peak
+            modes.append(make_mode(omega, e_cav / total if total > 0 else 0.0, (f, fc)))
+        return rank_modes(modes, W_target, window)
 
     def evaluate(self, W: float) -> dict[str, float]:
         """The same quantities as :meth:`pncdolfinx.spectrum.DeviceModel.evaluate`."""
@@ -479,6 +528,20 @@ class GluedDevice:
         fc.x.array[:] = u_c
         self.last_field = (f, fc)  # exterior and cavity pieces of the glued field
         return out
+
+
+def _on_pattern(A: sp.csr_matrix, pattern: sp.csr_matrix) -> np.ndarray:
+    """The values of A on a CSR pattern that holds A's (zeros elsewhere)."""
+    A = A.tocsr()
+    A.sum_duplicates()
+    n = pattern.shape[1]
+    rows = np.repeat(np.arange(pattern.shape[0]), np.diff(pattern.indptr))
+    keys = rows.astype(np.int64) * n + pattern.indices
+    a_rows = np.repeat(np.arange(A.shape[0]), np.diff(A.indptr))
+    where = np.searchsorted(keys, a_rows.astype(np.int64) * n + A.indices)
+    out = np.zeros(len(keys), dtype=complex)
+    out[where] = A.data
+    return out
 
 
 def _assembled(form):

@@ -10,7 +10,6 @@ the result.
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -81,9 +80,8 @@ def final_spectra(cfg, opt, design, *, comm, outdir, cache=None, progress=None) 
             ev = make_evaluator(cfg, opt, MPI.COMM_SELF, design.shape[0], cache=cache)
             glued = ev.glued_device(design)
             say(f"spectrum on the optimizer's mesh ({glued.dofs} dofs, serial)")
-            spec = compute_spectrum(best_cfg, dataclasses.replace(sweep, eigen=False),
-                                    comm=MPI.COMM_SELF, model=glued, outdir=out,
-                                    progress=say, extra_W=ladder)
+            spec = compute_spectrum(best_cfg, sweep, comm=MPI.COMM_SELF, model=glued,
+                                    outdir=out, progress=say, extra_W=ladder)
             spec.save(out / "spectrum.json")
             plot_spectrum(spec.to_dict(), out / "spectrum.png",
                           title="optimized cavity (optimizer's mesh)")

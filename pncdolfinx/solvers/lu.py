@@ -71,9 +71,13 @@ class PatternLU:
         indptr, indices: the CSR pattern (sorted column indices).
         symmetric: the matrices are (complex) symmetric, A^T = A: MUMPS factors them as
             L D L^T, about half the work of LU.
+        amd: order by approximate minimum degree (faster on the small bordered cavity
+            systems); ``False`` leaves MUMPS its default (nested dissection), far better
+            on a whole device mesh.
     """
 
-    def __init__(self, indptr: np.ndarray, indices: np.ndarray, *, symmetric: bool = False):
+    def __init__(self, indptr: np.ndarray, indices: np.ndarray, *, symmetric: bool = False,
+                 amd: bool = True):
         n = len(indptr) - 1
         self.indptr = np.asarray(indptr, dtype=PETSc.IntType)
         self.indices = np.asarray(indices, dtype=PETSc.IntType)
@@ -91,9 +95,10 @@ class PatternLU:
             pc.setType(PETSc.PC.Type.CHOLESKY)
             pc.setFactorSolverType("mumps")
         pc.setFactorSetUpSolverType()
-        # approximate minimum degree: on the bordered cavity systems (a 2D mesh plus one
-        # dense block) faster than MUMPS's default ordering here
-        pc.getFactorMatrix().setMumpsIcntl(7, 0)
+        if amd:
+            # approximate minimum degree: on the bordered cavity systems (a 2D mesh plus
+            # one dense block) faster than MUMPS's default ordering here
+            pc.getFactorMatrix().setMumpsIcntl(7, 0)
         self.x, self.b = self.A.createVecRight(), self.A.createVecLeft()
         self.factored = False
 

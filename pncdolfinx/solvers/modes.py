@@ -26,7 +26,8 @@ from slepc4py import SLEPc
 from pncdolfinx.params import W_from_omega_hat, omega_hat_from_W
 from pncdolfinx.solvers.lu import mumps_ksp
 
-__all__ = ["Mode", "ModeNotFoundError", "complex_modes"]
+__all__ = ["Mode", "ModeNotFoundError", "complex_modes", "eigenpairs", "make_mode",
+           "rank_modes"]
 
 
 class ModeNotFoundError(RuntimeError):
@@ -87,14 +88,50 @@ def complex_modes(problem, W_target: float, *, nev: int = 6, region: str = "cavi
     Raises:
         ModeNotFoundError: SLEPc converged no eigenpair near the target.
     """
+    physical = [g for g in problem.dm.cell_groups if not g.startswith("pml_")]
+    modes = []
+    for omega, x in eigenpairs(problem.K, problem.M, problem.comm, W_target, nev=nev,
+                               tol=tol, max_it=max_it):
+        u = dolfinx.fem.Function(problem.V, name="mode")
+        u.x.petsc_vec.array[:] = x
+        u.x.scatter_forward()
+        total = _energy(problem, u, physical)
+        share = _energy(problem, u, [region]) / total if total > 0 else 0.0
+        peak = problem.comm.allreduce(float(np.max(np.abs(u.x.array), initial=0.0)),
+                                      op=_max_op())
+        if peak > 0:
+            u.x.array[:] /= peak
+        modes.append(make_mode(omega, share, u))
+    return rank_modes(modes, W_target, window)
+
+
+def eigenpairs(K, M, comm, W_target: float, *, nev: int = 6, tol: float = 1e-10,
+               max_it: int = 300) -> list[tuple[complex, np.ndarray]]:
+    """Eigenpairs K x = omega^2 M x nearest omega(W_target)^2 (shift-invert, MUMPS LU).
+
+    Args:
+        K: stiffness matrix (PETSc; complex symmetric with a PML).
+        M: mass matrix (PETSc).
+        comm: their communicator.
+        W_target: normalized frequency to look around.
+        nev: number of eigenpairs.
+        tol: SLEPc relative tolerance.
+        max_it: SLEPc iteration limit.
+
+    Returns:
+        ``(omega_hat, x)`` pairs, Re(omega_hat) >= 0, x the local part of the eigenvector.
+
+    Raises:
+        ModeNotFoundError: SLEPc converged no eigenpair near the target.
+    """
     if not (np.isfinite(W_target) and W_target > 0):
         raise ValueError(f"target frequency W = {W_target!r} must lie in (0, inf)")
     if nev < 1:
         raise ValueError(f"nev = {nev} must be >= 1")
     lam0 = float(omega_hat_from_W(W_target)) ** 2
-    eps = SLEPc.EPS().create(problem.comm)
+    eps = SLEPc.EPS().create(comm)
     eps.setOptionsPrefix("pnc_modes_")
-    eps.setOperators(problem.K, problem.M)
+    eps.setOperators(K, M)
     eps.setProblemType(SLEPc.EPS.ProblemType.GNHEP)
     eps.setDimensions(nev)
     eps.setTarget(lam0)
@@ -108,30 +145,33 @@ def complex_modes(problem, W_target: float, *, nev: int = 6, region: str = "cavi
     eps.solve()
     n = eps.getConverged()
     if n == 0:
+        reason = eps.getConvergedReason()
+        eps.destroy()
         raise ModeNotFoundError(f"no resonant mode converged near W = {W_target} "
-                                f"(SLEPc reason {eps.getConvergedReason()})")
-    physical = [g for g in problem.dm.cell_groups if not g.startswith("pml_")]
-    modes = []
-    x = problem.K.createVecRight()
+                                f"(SLEPc reason {reason})")
+    out = []
+    x = K.createVecRight()
     for i in range(n):
-        lam = complex(eps.getEigenpair(i, x))
-        omega = np.sqrt(lam)
-        if omega.real < 0:
-            omega = -omega
-        u = dolfinx.fem.Function(problem.V, name="mode")
-        u.x.petsc_vec.array[:] = x.array
-        u.x.scatter_forward()
-        total = _energy(problem, u, physical)
-        share = _energy(problem, u, [region]) / total if total > 0 else 0.0
-        peak = problem.comm.allreduce(float(np.max(np.abs(u.x.array), initial=0.0)),
-                                      op=_max_op())
-        if peak > 0:
-            u.x.array[:] /= peak
-        Q = omega.real / (2.0 * abs(omega.imag)) if omega.imag != 0 else float("inf")
-        modes.append(Mode(complex(omega), complex(W_from_omega_hat(omega.real)
-                                                  + 1j * W_from_omega_hat(omega.imag)),
-                          float(Q), float(share), u))
+        omega = np.sqrt(complex(eps.getEigenpair(i, x)))
+        out.append((complex(-omega if omega.real < 0 else omega), x.array.copy()))
     eps.destroy()
+    x.destroy()
+    return out
+
+
+def make_mode(omega: complex, fraction: float, u) -> Mode:
+    """A :class:`Mode` of the complex omega_hat, with its Q and normalized frequency."""
+    Q = omega.real / (2.0 * abs(omega.imag)) if omega.imag != 0 else float("inf")
+    return Mode(complex(omega), complex(W_from_omega_hat(omega.real)
+                                        + 1j * W_from_omega_hat(omega.imag)),
+                float(Q), float(fraction), u)
+
+
+def rank_modes(modes: list[Mode], W_target: float, window: float) -> list[Mode]:
+    """Modes within ``window`` (relative) of the target first, by decreasing energy share.
+
+    The others follow by distance to the target.
+    """
     near = [m for m in modes if abs(m.W.real - W_target) <= window * W_target]
     far = [m for m in modes if m not in near]
     near.sort(key=lambda m: -m.fraction)
