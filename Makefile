@@ -22,7 +22,7 @@ demo: $(STAMP)
 # cache of a run is shared by its workers
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
-	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PY) -m pytest -m "not paper" -n 2
+	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PY) -m pytest -m "not paper" -n 2 --durations=20
 
 test-fast: $(STAMP)
 	$(PY) -m pytest

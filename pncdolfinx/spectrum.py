@@ -437,6 +437,7 @@ def _pole_estimates(spec: Spectrum, poles: list) -> None:
         mine = [p for p in poles if _owner(p.W0, spec.resonances) == i]
         if not mine:
             est["own_pole"] = False
+            est["rational"] = {"error": "no pole of the whole-sweep fit belongs to this line"}
             continue
         r = spec.resonances[i]
         p = min(mine, key=lambda p: abs(p.W0 - r.W0))
@@ -626,16 +627,22 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
     return spec
 
 
-def q_agreement(est: dict, r: Resonance, min_samples: int, tol: float = 0.2) -> dict:
-    """Do the Q estimates of one resonance agree within ``tol``? Which one to trust, why.
+def q_agreement(est: dict, r: Resonance, min_samples: int, tol: float = 0.2,
+                pole_tol: float = 0.05) -> dict:
+    """Do the Q estimates of one resonance agree? Which one to trust, why.
 
-    Trusted, in order: the complex eigenfrequency (no sampling involved), the rational
-    fit's pole (it separates overlapping resonances) when the samples resolve it, the FWHM
-    when at least ``min_samples`` lie in it.
+    Flagged when the five estimates spread by more than ``tol``, or when the FWHM of the
+    line departs by more than ``pole_tol`` from its pole (rational fit or eigenfrequency):
+    the line shape is then distorted, e.g. by a neighbouring resonance, and its width is
+    not its Q. Trusted, in order: the complex eigenfrequency (no sampling involved), the
+    rational fit's pole (it separates overlapping resonances) when the samples resolve it,
+    the FWHM when at least ``min_samples`` lie in it.
     """
     qs = {k: est[k]["Q"] for k in ("fwhm", "fano", "rational", "intensity", "eigen")
           if isinstance(est.get(k), dict) and "Q" in est[k] and est[k]["Q"] > 0}
     spread = max(qs.values()) / min(qs.values()) - 1 if len(qs) > 1 else 0.0
+    core = [qs[k] for k in ("fwhm", "rational", "eigen") if k in qs]
+    pole_spread = max(core) / min(core) - 1 if "fwhm" in qs and len(core) > 1 else 0.0
     if est.get("own_pole") is False:
         return {"spread": spread, "flag": True, "trust": "none", "Q": None,
                 "why": "no pole of its own: an interference extremum between neighbouring "
@@ -650,8 +657,9 @@ def q_agreement(est: dict, r: Resonance, min_samples: int, tol: float = 0.2) -> 
     else:
         trust, why = "none", (f"only {r.samples_in_fwhm} samples in the FWHM: the line is "
                               "unresolved")
-    return {"spread": spread, "flag": spread > tol or trust == "none", "trust": trust,
-            "why": why, "Q": qs.get(trust) if trust != "none" else None}
+    return {"spread": spread, "pole_spread": pole_spread,
+            "flag": spread > tol or pole_spread > pole_tol or trust == "none",
+            "trust": trust, "why": why, "Q": qs.get(trust) if trust != "none" else None}
 
 
 # ====================================================================== PML check

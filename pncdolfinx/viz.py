@@ -311,8 +311,10 @@ def plot_spectrum(data: dict, out: str | Path, *, title: str = "") -> Path:
     for p in unresolved:
         ax.axvline(p["W0"], color="#ff7f0e", ls=":", lw=1.0)
         rows.append(f"?  {p['W0']:.7f}  Q {p['Q']:.4g}  unresolved pole")
-    for m in data.get("modes", []):
-        if not m.get("resolved", True):
+    for k, m in enumerate(data.get("modes", []), start=1):
+        if m.get("resolved", True):
+            rows.append(f"m{k} {m['W0']:.7f}  Q {m['Q']:.4g}  cavity mode (pole)")
+        else:
             ax.axvline(m["W0"], color="#9467bd", ls=":", lw=1.0)
             rows.append(f"?  {m['W0']:.7f}  Q {m['Q']:.4g}  unresolved cavity mode")
     if rows:

@@ -119,3 +119,34 @@ class _NoModes:
 
     def evaluate(self, W):
         return self.m.evaluate(W)
+
+
+@pytest.mark.parametrize(("est", "flag", "trust"), [
+    # five estimates within 3%: the eigenfrequency is trusted, nothing flagged
+    ({"fwhm": 1.00e4, "fano": 1.02e4, "rational": 1.01e4, "intensity": 0.99e4,
+      "eigen": 1.01e4}, False, "eigen"),
+    # all within 20%, but the width of the line is 14% off its pole (a narrow line on the
+    # flank of a broad one, as the optimized SH cavity shows): flagged
+    ({"fwhm": 8.26e4, "fano": 7.20e4, "rational": 7.22e4, "intensity": 7.05e4,
+      "eigen": 7.22e4}, True, "eigen"),
+    # a factor of two apart, no eigenfrequency: the resolved pole is trusted, flagged
+    ({"fwhm": 1e4, "fano": 2e4, "rational": 1.1e4}, True, "rational"),
+])
+def test_q_agreement_flags_what_disagrees(est, flag, trust):
+    from pncdolfinx.analysis.spectra import Resonance
+    from pncdolfinx.spectrum import q_agreement
+
+    r = Resonance("dip", W0, 0.0, W0 / est["fwhm"], est["fwhm"], 1.0, 7, W0, W0)
+    a = q_agreement({k: {"Q": q} for k, q in est.items()}, r, 5)
+    assert a["flag"] is flag and a["trust"] == trust
+    assert a["Q"] == est[trust]
+
+
+def test_a_line_without_a_pole_of_its_own_is_flagged():
+    from pncdolfinx.analysis.spectra import Resonance
+    from pncdolfinx.spectrum import q_agreement
+
+    r = Resonance("peak", W0, 0.66, 5e-5, W0 / 5e-5, 0.66, 10, W0, W0)
+    a = q_agreement({"fwhm": {"Q": W0 / 5e-5}, "own_pole": False}, r, 5)
+    assert a["flag"] and a["trust"] == "none" and a["Q"] is None
+    assert "no pole of its own" in a["why"]

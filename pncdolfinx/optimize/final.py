@@ -33,7 +33,13 @@ def _report(spec, where: str, W: float) -> list[str]:
         q_fit = {k: est[k]["Q"] for k in ("fano", "rational", "eigen") if "Q" in est.get(k, {})}
         lines.append(f"[{where}] {r.kind} at W0 = {r.W0:.7f} (target {W}): efficiency "
                      f"{100 * r.efficiency:.1f}%, Q (FWHM) {r.Q:.4g}, "
-                     + ", ".join(f"Q ({k}) {q:.4g}" for k, q in q_fit.items()))
+                     + ", ".join(f"Q ({k}) {q:.4g}" for k, q in q_fit.items())
+                     + ("; no pole of its own (the maximum between two resonances)"
+                        if est.get("own_pole") is False else ""))
+    for m in getattr(spec, "modes", []):
+        lines.append(f"[{where}] cavity mode W0 = {m['W0']:.7f}, Q = {m['Q']:.4g}: "
+                     f"{m['samples_in_fwhm']} samples in its FWHM"
+                     + ("" if m["resolved"] else " (unresolved)"))
     return lines
 
 
