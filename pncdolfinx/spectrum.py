@@ -596,8 +596,8 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
         if progress:
             progress("complex eigenfrequencies in the window (seeds for the sampler)")
         modes = eigen_seeds(model, sweep, spec.resonances)
-        for m in modes:
-            if progress:
+        if progress:
+            for m in modes:
                 progress(f"  cavity mode W = {m.W.real:.7f}, Q = {m.Q:.4g}, "
                          f"{100 * m.fraction:.0f}% of its energy in the cavity")
         refine()

@@ -28,20 +28,29 @@ def mesh_cache(tmp_path_factory):
     return shared
 
 
+#: The smallest drop filter (5 x 5 cells with 2-cell PMLs, h_bulk = 0.25a, 5e4 dofs), as
+#: config tables: the one source of :func:`tiny_filter` and :func:`tiny_optimize_toml`.
+TINY = {"waveguide": {"n_rows": 2, "n_cols": 5},
+        "pml": {"left": 2, "right": 2, "bottom": 1, "top": 1},
+        "ports": {"source_x": 0.5, "gamma_in_x": 1.5, "gamma_out_x": 1.5,
+                  "sigma_length": 1.0},
+        "resolution": {"h_bulk": 0.25}}
+
+
 def tiny_filter(N: int = 2, design=None):
-    """The smallest drop filter (5 x 5 cells with 2-cell PMLs, h_bulk = 0.25a): 5e4 dofs.
+    """The :data:`TINY` device with an N x N cavity at H = 1.
 
     For checks that hold on any device (exact gradients, algebraic identities): its
     cavity leaks (the filled cell's mode has Q ~ 60), and a solve takes a fraction of the
     small optimization device's.
     """
-    from pncdolfinx.params import PML, Cavity, DeviceConfig, Ports, Resolution, Waveguide
+    from dataclasses import replace
 
-    return DeviceConfig(waveguide=Waveguide(n_cols=5, n_rows=2),
-                        cavity=Cavity(N=N, H=1, design=design),
-                        pml=PML(left=2, right=2, bottom=1, top=1),
-                        ports=Ports(source_x=0.5, gamma_in_x=1.5, gamma_out_x=1.5,
-                                    sigma_length=1.0), resolution=Resolution(h_bulk=0.25))
+    from pncdolfinx.config import config_from_dict
+
+    cfg = config_from_dict({**TINY, "cavity": {"N": N, "H": 1}}, source="TINY")
+    return cfg if design is None else replace(cfg, cavity=replace(cfg.cavity,
+                                                                  design=design))
 
 
 def small_optimize_toml(N: int, optimize: str, *, resolution: str = "") -> str:
@@ -78,28 +87,10 @@ def tiny_optimize_toml(N: int, optimize: str) -> str:
     For the robustness checks of ``pnc optimize`` (kills, resumes, caches), which hold on
     any device.
     """
-    return f"""
-[waveguide]
-n_rows = 2
-n_cols = 5
-[cavity]
-N = {N}
-H = 1
-[pml]
-left = 2
-right = 2
-bottom = 1
-top = 1
-[ports]
-source_x = 0.5
-gamma_in_x = 1.5
-gamma_out_x = 1.5
-sigma_length = 1.0
-[resolution]
-h_bulk = 0.25
-[optimize]
-{optimize}
-"""
+    tables = {**TINY, "cavity": {"N": N, "H": 1}}
+    body = "".join(f"[{name}]\n" + "".join(f"{k} = {v}\n" for k, v in table.items())
+                   for name, table in tables.items())
+    return f"\n{body}[optimize]\n{optimize}\n"
 
 
 def mpiexec():

@@ -58,7 +58,6 @@ class TwoPoleModel:
     drop it, but it is a cavity mode, and its complex eigenfrequency is known (``modes``).
     """
 
-    comm = None
     dofs = 1
     W3, Q3 = W0 * (1 - 1.7e-3), 3e5
 

@@ -441,7 +441,7 @@ class GluedDevice:
             np.asarray(design))
         self.glue = _Glue(ev, bnd, match, inner)
         self.K_e, self.M_e = _to_scipy(ev.ext.K), _to_scipy(ev.ext.M)
-        self._lu = None
+        self._lu = self._KM = None
         self.reference = None
         if reference:
             self.reference = reference_problem(ev.cfg, ev.polarization, comm=self.comm,
@@ -452,6 +452,13 @@ class GluedDevice:
         """Unknowns of the glued system."""
         return self.glue.size
 
+    def _glued(self) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+        """The glued K and M (built once; the sweep's solves and eigensolves share them)."""
+        if self._KM is None:
+            self._KM = (self.glue.matrix(self.K_e, self.K_c),
+                        self.glue.matrix(self.M_e, self.M_c))
+        return self._KM
+
     def solve(self, omega: float) -> np.ndarray:
         """Glued solution at omega (exterior dofs first, then the cavity interior).
 
@@ -461,8 +468,7 @@ class GluedDevice:
         if self._lu is None:
             from pncdolfinx.solvers.lu import PatternLU
 
-            K = self.glue.matrix(self.K_e, self.K_c)
-            M = self.glue.matrix(self.M_e, self.M_c)
+            K, M = self._glued()
             pattern = (abs(K) + abs(M)).tocsr()
             pattern.sort_indices()
             self._kd, self._md = (_on_pattern(A, pattern) for A in (K, M))
@@ -483,8 +489,7 @@ class GluedDevice:
         from pncdolfinx.solvers.lu import scipy_to_petsc
         from pncdolfinx.solvers.modes import _energy, eigenpairs, make_mode, rank_modes
 
-        K = scipy_to_petsc(self.glue.matrix(self.K_e, self.K_c))
-        M = scipy_to_petsc(self.glue.matrix(self.M_e, self.M_c))
+        K, M = (scipy_to_petsc(A) for A in self._glued())
         ext = self.ev.ext
         physical = [g for g in ext.dm.cell_groups if not g.startswith("pml_")]
         modes = []
