@@ -437,24 +437,44 @@ def render_field_pyvista(u, out: str | Path, *, title: str = "|u|") -> Path | No
 
 
 def plot_adjoint_history(history: list[dict], out: str | Path, *, title: str = "") -> Path:
-    """Adjoint run: objective J and grayness per iteration, continuation steps marked."""
+    """Adjoint run: objective J and grayness per iteration, continuation steps marked.
+
+    The binary designs scored along the way (``J_binary``) are drawn as dots, and the
+    polish rounds that follow the density run (``stage = "polish"``) as a shaded span.
+    """
     plt = _pyplot()
     it = np.array([h["iteration"] for h in history])
     J = np.array([h["J"] for h in history])
     gray = np.array([h["grayness"] for h in history])
     fig, (ax, ax2) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True,
                                   gridspec_kw={"height_ratios": [2, 1]})
-    ax.semilogy(it, np.maximum(J, 1e-12), "-", color="k", lw=1.0)
-    steps = [(h["iteration"], h["beta"], h["q_smooth"]) for k, h in enumerate(history)
-             if k == 0 or (h["beta"], h["q_smooth"]) != (history[k - 1]["beta"],
-                                                        history[k - 1]["q_smooth"])]
-    for i0, beta, q in steps:
+    ax.semilogy(it, np.maximum(J, 1e-12), "-", color="k", lw=1.0, label="J")
+    binary = [(h["iteration"], h["J_binary"]) for h in history if "J_binary" in h]
+    if binary:
+        bi, bJ = np.array(binary).T
+        ax.semilogy(bi, np.maximum(bJ, 1e-12), ".", color="#ff7f0e", ms=3,
+                    label="binary design")
+    polish = [h["iteration"] for h in history if h.get("stage") == "polish"]
+    if polish:
+        for a in (ax, ax2):
+            a.axvspan(min(polish) - 0.5, max(polish) + 0.5, color="#2ca02c", alpha=0.12,
+                      lw=0, label="polish (orbit flips)" if a is ax else None)
+
+    def step(h):
+        return (h.get("stage"), h.get("beta"), h["q_smooth"])
+
+    steps = [(h["iteration"], h) for k, h in enumerate(history)
+             if k == 0 or step(h) != step(history[k - 1])]
+    for i0, h in steps:
         for a in (ax, ax2):
             a.axvline(i0, color="#1f77b4", lw=0.6, alpha=0.6)
-        ax.annotate(f"β {beta:g}\n" + (f"Q_s {q:.0e}" if q else "real W"), (i0, 1.0),
+        q = h["q_smooth"]
+        head = "polish" if h.get("stage") == "polish" else f"β {h['beta']:g}"
+        ax.annotate(f"{head}\n" + (f"Q_s {q:.0e}" if q else "real W"), (i0, 1.0),
                     xycoords=("data", "axes fraction"), fontsize=7, va="top")
     ax.set_ylabel("J = E / E_ref")
     ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7, loc="lower left")
     ax2.plot(it, gray, color="#d62728", lw=1.0)
     ax2.set_ylabel("grayness")
     ax2.set_xlabel("iteration")

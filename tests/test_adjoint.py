@@ -78,20 +78,29 @@ method = "adjoint"
 iterations = 100
 beta_max = 64
 q_smooth = [30.0, 100.0, 1000.0]
-filter_radius = 0.0667"""))
+filter_radius = 0.0667
+polish_rounds = 2
+polish_q = [1000.0]"""))
     out = tmp_path / "out"
     argv = ["optimize", str(cfg_file), "-o", str(out), "--cache", str(mesh_cache),
             "--no-spectrum"]
     assert main(argv) == 0
     hist = json.loads((out / "adjoint_history.json").read_text())
-    assert len(hist) <= 100
     # from the filled cell (its defect mode near W = 0.596) MMA moves a resonance onto the
     # target 0.6263: the smoothed and the real-frequency objectives fall well below 1
     assert min(h["J"] for h in hist if h["q_smooth"] is None) < 0.3
     res = json.loads((out / "result.json").read_text())
-    scored = [h["J_binary"] for h in hist if "J_binary" in h]
-    assert res["best_fitness"] == pytest.approx(min(scored))  # the best binary design seen
+    mma = [h for h in hist if h.get("stage") != "polish"]
+    polished = [h for h in hist if h.get("stage") == "polish"]
+    assert len(mma) <= 100 and len(polished) <= 2
+    scored = [h["J_binary"] for h in mma if "J_binary" in h]
+    # the polish starts from the best binary design seen and never makes it worse
+    assert res["best_fitness"] <= min(scored) + 1e-12
     assert res["best_fitness"] < 0.9
+    real = [h["J"] for h in polished if h["q_smooth"] is None]
+    if real:
+        assert res["best_fitness"] == pytest.approx(real[-1])
+    assert (out / "polish.npz").exists()
     assert (out / "history.png").stat().st_size > 5000
     assert main(argv) == 2  # a second run into the same folder is refused
     assert main([*argv, "--resume"]) == 0  # a finished run resumes to its end

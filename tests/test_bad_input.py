@@ -196,6 +196,8 @@ def _bad_config_error(tmp_path, capsys, command: str, text: bytes) -> str:
     ("optimize", b"[optimize]\nN = [1, 2]\n", "Optimization.N"),
     ("optimize", b"[optimize]\nmethod = 'newton'\n", "Optimization.method"),
     ("optimize", b"[optimize]\nq_smooth = [-1.0]\n", "Optimization.q_smooth"),
+    ("optimize", b"[optimize]\npolish_rounds = -3\n", "Optimization.polish_rounds"),
+    ("optimize", b"[optimize]\npolish_q = 'high'\n", "Optimization.polish_q"),
     ("spectrum", b"[spectrum]\nn_points = 2.5\n", "Sweep.n_points"),
     ("mesh", b"[resolution]\nh_bulk = -1\n", "Resolution.h_bulk"),
     ("mesh", b"[pml]\norder = 0\n", "PML.order"),

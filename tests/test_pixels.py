@@ -71,7 +71,9 @@ def test_nested_dissection_equals_the_sparse_schur_complement(pol):
     """GridCondensation = A_ss - A_si A_ii^-1 A_is of the assembled cavity (splu).
 
     Both paths (one mirrored quadrant, four quadrants), 0/1 and grey weights, a complex
-    frequency, and a grid whose blocks split unevenly (M = 10: 5 = 2 + 3).
+    frequency, and a grid whose blocks split unevenly (M = 10: 5 = 2 + 3). The 0/1 designs
+    share their repeated blocks within a call and across calls (the memo of block Schur
+    complements), also when the memo evicts all but one block (``tiny``).
     """
     import scipy.sparse.linalg as spl
 
@@ -81,6 +83,8 @@ def test_nested_dissection_equals_the_sparse_schur_complement(pol):
     for M in (2, 6, 10):
         pc = PixelCell(Rect(0.0, 0.0, 1.0, 1.0), M, polarization=pol, lam_hat=1.17)
         gc = GridCondensation(pc)
+        tiny = GridCondensation(pc)
+        tiny.memo_bytes = 1
         s = gc.sides
         i = np.setdiff1d(np.arange(pc.n_dofs), s)
         for symmetric in (False, True):
@@ -106,6 +110,7 @@ def test_nested_dissection_equals_the_sparse_schur_complement(pol):
                 ref = A_ss - A_si @ spl.splu(A[i][:, i].tocsc()).solve(A[i][:, s].toarray())
                 S = gc.schur(wk, wm, omega)
                 assert np.abs(S - ref).max() < 1e-11 * np.abs(ref).max(), (M, symmetric, grey)
+                assert np.abs(tiny.schur(wk, wm, omega) - S).max() < 1e-13 * np.abs(S).max()
                 if symmetric:  # the general path gives the same
                     S4 = gc.schur(wk, wm, omega, symmetric=False)
                     assert np.abs(S4 - ref).max() < 1e-11 * np.abs(ref).max()

@@ -227,12 +227,51 @@ def run_adjoint(cfg, opt, *, comm, outdir, cache=None, resume: bool = False,
     error = comm.bcast(error, root=0)
     if error is not None:
         raise error
-    return comm.bcast(result, root=0)
+    result = comm.bcast(result, root=0)
+    if opt.polish_rounds == 0:
+        return result
+    return _polished(result, cfg, opt, out, comm, cache, resume, progress, config_key)
+
+
+def _polished(result, cfg, opt, out, comm, cache, resume, progress, config_key):
+    """The binary design of the density run refined by exact orbit flips (all ranks)."""
+    from mpi4py import MPI
+
+    from pncdolfinx.optimize.pixels import PixelEvaluator
+    from pncdolfinx.optimize.polish import polish
+    from pncdolfinx.optimize.run import OptimizationResult
+
+    c = _design_config(cfg, opt.N)
+
+    def make(q):
+        return PixelEvaluator(c, opt.polarization, opt.W, grid=opt.grid(), comm=MPI.COMM_SELF,
+                              cache=cache, e_star=opt.e_star, port=opt.port, goal=opt.goal,
+                              q_smooth=q)
+
+    say = progress or (lambda m: None)
+    say(f"polishing the binary design (E/E_ref = {result.best_fitness:.5g}) by orbit flips "
+        f"on {comm.size} rank(s): Q_s {', '.join(f'{q:g}' for q in opt.polish_q)}, then "
+        f"the real frequency, at most {opt.polish_rounds} rounds")
+    n_mma = len(result.history)
+    state = polish(result.best_design, make, list(opt.polish_q), rounds=opt.polish_rounds,
+                   comm=comm, path=out / "polish.npz", key=config_key, resume=resume,
+                   progress=say, iteration0=n_mma)
+    history = result.history + state["history"]
+    if comm.rank == 0:
+        (out / "adjoint_history.json").write_text(json.dumps(history, indent=1))
+    say(f"polish: E/E_ref = {state['J']:.5g} after {len(state['history'])} rounds "
+        f"({state['solves']} solves)")
+    return OptimizationResult(np.asarray(state["design"]), float(state["J"]), history,
+                              result.evaluations + state["solves"])
+
+
+def _design_config(cfg, N):
+    import dataclasses
+
+    return dataclasses.replace(cfg, cavity=dataclasses.replace(cfg.cavity, N=N, design=None))
 
 
 def _run(cfg, opt, out, ckpt, cache, resume, progress, config_key):
-    import dataclasses
-
     import nlopt
     from mpi4py import MPI
 
@@ -242,7 +281,7 @@ def _run(cfg, opt, out, ckpt, cache, resume, progress, config_key):
 
     say = progress or (lambda m: None)
     N = opt.N
-    c = dataclasses.replace(cfg, cavity=dataclasses.replace(cfg.cavity, N=N, design=None))
+    c = _design_config(cfg, N)
     dmap = DensityMap(N, opt.grid(), opt.filter_radius)
     schedule = adjoint_schedule(opt.beta_max, tuple(opt.q_smooth))
     per_step = max(1, opt.iterations // len(schedule))

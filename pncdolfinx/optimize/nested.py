@@ -41,6 +41,53 @@ class _Batch:
         self.dofs, self.S = dofs, S
 
 
+class _Memo:
+    """Classes of pixels and blocks, and an LRU store of block Schur complements.
+
+    A leaf class is named by its defining row (kind, weights, decoupling terms); a block
+    class by (shape, class of half a, class of half b). With ``budget`` 0 nothing is kept
+    between calls (grey designs, whose blocks hardly repeat).
+    """
+
+    def __init__(self, budget: int):
+        from collections import OrderedDict
+
+        self.budget, self.bytes = budget, 0
+        self.names: dict = {}
+        self.keys: dict = {}  # block class -> its key (dropped with its values)
+        self.values: OrderedDict = OrderedDict()
+        self._next = 0
+
+    def _name(self, key) -> int:
+        c = self.names.get(key)
+        if c is None:
+            c = self.names[key] = self._next
+            self._next += 1
+        return c
+
+    def leaf(self, row: bytes) -> int:
+        return self._name(row)
+
+    def lookup(self, key) -> int | None:
+        c = self.names.get(key)
+        if c is None or c not in self.values:
+            return None
+        self.values.move_to_end(c)
+        return c
+
+    def store(self, key, S: np.ndarray) -> int:
+        c = self._name(key)
+        if self.budget:
+            self.values[c] = S
+            self.keys[c] = key
+            self.bytes += S.nbytes
+            while self.bytes > self.budget and len(self.values) > 1:
+                old, S_old = self.values.popitem(last=False)
+                self.bytes -= S_old.nbytes
+                del self.names[self.keys.pop(old)]
+        return c
+
+
 class GridCondensation:
     """Condense a :class:`~pncdolfinx.optimize.pixels.PixelCell` operator onto the cell's sides.
 
@@ -82,6 +129,8 @@ class GridCondensation:
         self._maps: dict = {}
         self._share = np.bincount(cell.pixel_dofs.ravel(), minlength=cell.n_dofs)
         self._solid = None
+        self._memo = None  # (omega, _Memo) of the 0/1 designs at the last frequency
+        self.memo_bytes = 256 * 2**20
         self.sides = np.sort(cell.boundary())
         # mirror images of the dofs: x -> 1 - x and y -> 1 - y (with the sign of u_x, u_y)
         self._mirror = [self._mirror_map(axis) for axis in (0, 1)]
@@ -131,6 +180,25 @@ class GridCondensation:
         A[:, k, k] += add
         return self._schur_pixel(A)
 
+    def _classes(self, wk, wm, decouple, memo: _Memo) -> np.ndarray:
+        """A class per pixel: pixels of one class have the same leaf matrix.
+
+        A leaf is a function of the pixel's kind (its diagonal), its two weights and the
+        decoupling terms on its dofs (which count the pixels sharing each dof).
+        """
+        c = self.cell
+        add = decouple[c.pixel_dofs] / self._share[c.pixel_dofs]
+        rows = np.column_stack([c.kind, wk, wm, add])
+        order = np.lexsort(rows.T[::-1])  # exact row classes (np.unique(axis=0) is slow)
+        srt = rows[order]
+        step = (srt[1:] != srt[:-1]).any(axis=1)
+        local = np.concatenate([[0], np.cumsum(step)])
+        first = np.concatenate([[0], np.flatnonzero(step) + 1])
+        names = np.array([memo.leaf(srt[k].tobytes()) for k in first], dtype=np.int64)
+        classes = np.empty(len(rows), dtype=np.int64)
+        classes[order] = names[local]
+        return classes
+
     def _schur_pixel(self, A: np.ndarray) -> np.ndarray:
         s, i = self._leaf_side, self._leaf_inner
         Abb = A[:, s][:, :, s].astype(complex)
@@ -139,13 +207,14 @@ class GridCondensation:
         Aii, Aib, Abi = A[:, i][:, :, i], A[:, i][:, :, s], A[:, s][:, :, i]
         return Abb - Abi @ np.linalg.solve(Aii, Aib)
 
-    def _merge_map(self, a: _Batch, b: _Batch, shape_a, offset_b, shape):
+    def _merge_map(self, dofs_a: np.ndarray, dofs_b: np.ndarray, shape_a, offset_b, shape):
         """Index maps of merging block a with block b, ``offset_b = (rows, cols)`` from a."""
-        key = (a.dofs.shape[1], b.dofs.shape[1], shape_a, offset_b, shape)
+        offset_b = (int(offset_b[0]), int(offset_b[1]))
+        key = (dofs_a.shape[1], dofs_b.shape[1], shape_a, offset_b, shape)
         if key in self._maps:
             return self._maps[key]
         u = self._unit
-        da, db = a.dofs[0], b.dofs[0]
+        da, db = dofs_a[0], dofs_b[0]
         ka = self._key(da, self._ij[da].min(axis=0))
         kb = self._key(db, self._ij[db].min(axis=0)) + np.array([offset_b[0] * u,
                                                                 offset_b[1] * u, 0])
@@ -179,10 +248,10 @@ class GridCondensation:
         self._maps[key] = out
         return out
 
-    def _merge(self, a: _Batch, b: _Batch, shape_a, offset_b, shape) -> _Batch:
-        first, second, from_b, n, ni, src = self._merge_map(a, b, shape_a, offset_b, shape)
-        nb = a.S.shape[0]
-        pool = np.concatenate([a.S.reshape(nb, -1), b.S.reshape(nb, -1),
+    @staticmethod
+    def _merge_values(Sa, Sb, first, second, from_b, n, ni) -> np.ndarray:
+        nb = Sa.shape[0]
+        pool = np.concatenate([Sa.reshape(nb, -1), Sb.reshape(nb, -1),
                                np.zeros((nb, 1), dtype=complex)], axis=1)
         A = pool[:, first]
         A[:, second] += pool[:, from_b]
@@ -190,8 +259,13 @@ class GridCondensation:
         S = A[:, ni:, ni:]
         if ni:
             S -= A[:, ni:, :ni] @ np.linalg.solve(A[:, :ni, :ni], A[:, :ni, ni:])
-        dofs = np.concatenate([a.dofs, b.dofs], axis=1)[:, src]
-        return _Batch(dofs, S)
+        return S
+
+    def _merge(self, a: _Batch, b: _Batch, shape_a, offset_b, shape) -> _Batch:
+        first, second, from_b, n, ni, src = self._merge_map(a.dofs, b.dofs, shape_a,
+                                                            offset_b, shape)
+        S = self._merge_values(a.S, b.S, first, second, from_b, n, ni)
+        return _Batch(np.concatenate([a.dofs, b.dofs], axis=1)[:, src], S)
 
     def _mirror_merge_map(self, a: _Batch, axis: int, shape):
         key = ("mirror", a.dofs.shape[1], axis, shape)
@@ -266,28 +340,117 @@ class GridCondensation:
             S += coef * pool[flat]  # -1: the zero at the end
         return _Batch(kept[None, :], S.reshape(1, len(kept), len(kept)))
 
-    def _block(self, leaves: np.ndarray, shape, origins: np.ndarray) -> _Batch:
-        """Schur complements of the blocks of ``shape`` (rows, cols) at pixel ``origins``."""
-        M = self.cell.M
+    def _split(self, shape):
+        """The two halves of a block (along its longer side) and the second's offset."""
         h, w = shape
-        if h == w == 1:
-            p = origins[:, 0] * M + origins[:, 1]
-            return _Batch(self._leaf_dofs[p], leaves[p])
         if h >= w:
             h1 = h // 2
-            sa, sb, off = (h1, w), (h - h1, w), np.array([h1, 0])
+            return (h1, w), (h - h1, w), (h1, 0)
+        w1 = w // 2
+        return (h, w1), (h, w - w1), (0, w1)
+
+    def _block_dofs(self, shape, origins: np.ndarray) -> np.ndarray:
+        """Boundary dofs of the blocks of ``shape`` at ``origins`` (index work, cached)."""
+        key = ("dofs", shape, origins.tobytes())
+        if key in self._maps:
+            return self._maps[key]
+        h, w = shape
+        if h == w == 1:
+            dofs = self._leaf_dofs[origins[:, 0] * self.cell.M + origins[:, 1]]
         else:
-            w1 = w // 2
-            sa, sb, off = (h, w1), (h, w - w1), np.array([0, w1])
-        if sa == sb:
-            both = self._block(leaves, sa, np.concatenate([origins, origins + off]))
-            n = len(origins)
-            a = _Batch(both.dofs[:n], both.S[:n])
-            b = _Batch(both.dofs[n:], both.S[n:])
-        else:
-            a = self._block(leaves, sa, origins)
-            b = self._block(leaves, sb, origins + off)
-        return self._merge(a, b, sa, (int(off[0]), int(off[1])), shape)
+            sa, sb, off = self._split(shape)
+            a = self._block_dofs(sa, origins)
+            b = self._block_dofs(sb, origins + np.array(off))
+            src = self._merge_map(a[:1], b[:1], sa, off, shape)[-1]
+            dofs = np.concatenate([a, b], axis=1)[:, src]
+        self._maps[key] = dofs
+        return dofs
+
+    def _plan(self, shape, origins: np.ndarray):
+        """The merge tree of the blocks of ``shape`` at ``origins``, grouped by shape.
+
+        Returns ``[(shape, origins, a, b), ...]`` by increasing area: the blocks of one shape
+        anywhere in the tree, and the indices of their two halves in their shapes' groups
+        (``a``, ``b`` are None for the pixels). Blocks of one shape are merged in one batched
+        call, so the number of calls is the number of shapes, not of tree paths.
+        """
+        key = ("plan", shape, origins.tobytes())
+        if key in self._maps:
+            return self._maps[key]
+        groups: dict = {}
+
+        def add(shape, origin) -> int:
+            g = groups.setdefault(shape, {"origins": [], "a": [], "b": []})
+            if shape != (1, 1):
+                sa, sb, off = self._split(shape)
+                g["a"].append(add(sa, origin))
+                g["b"].append(add(sb, (origin[0] + off[0], origin[1] + off[1])))
+            g["origins"].append(origin)
+            return len(g["origins"]) - 1
+
+        for o in origins:
+            add(shape, (int(o[0]), int(o[1])))
+        plan = [(sh, np.array(g["origins"], dtype=np.int64),
+                 np.array(g["a"], dtype=np.int64) if g["a"] else None,
+                 np.array(g["b"], dtype=np.int64) if g["b"] else None)
+                for sh, g in sorted(groups.items(), key=lambda kv: kv[0][0] * kv[0][1])]
+        self._maps[key] = plan
+        return plan
+
+    def _block(self, leaves: np.ndarray, classes: np.ndarray, shape,
+               origins: np.ndarray, memo: _Memo) -> np.ndarray:
+        """Schur complements of the blocks of ``shape`` (rows, cols) at pixel ``origins``.
+
+        A block is fixed by the classes of its two halves, so every distinct block is
+        merged once (all-solid and all-void regions, repeated patterns), and blocks already
+        in ``memo`` (from earlier designs at this frequency) are not merged again.
+        """
+        M = self.cell.M
+        o = np.zeros((1, 2), dtype=np.int64)  # index maps are those of any translate
+        ids: dict = {}  # shape -> the class of every block of that shape in the plan
+        vals: dict = {}  # class -> Schur complement, for this call (the memo may evict)
+        for sh, origs, ia, ib in self._plan(tuple(shape), np.asarray(origins)):
+            if ia is None:
+                p = origs[:, 0] * M + origs[:, 1]
+                ids[sh] = classes.ravel()[p]
+                for c, k in zip(*np.unique(ids[sh], return_index=True), strict=True):
+                    vals[int(c)] = leaves[p[k]]
+                continue
+            sa, sb, off = self._split(sh)
+            ca, cb = ids[sa][ia], ids[sb][ib]
+            pairs, inv = np.unique(np.column_stack([ca, cb]), axis=0, return_inverse=True)
+            out = np.empty(len(pairs), dtype=np.int64)
+            todo = []
+            for k, (a, b) in enumerate(pairs.tolist()):
+                c = memo.lookup((sh, a, b))
+                if c is None:
+                    todo.append(k)
+                else:
+                    out[k] = c
+                    vals[c] = memo.values[c]
+            if todo:
+                f1, f2, from_b, n, ni, _ = self._merge_map(
+                    self._block_dofs(sa, o), self._block_dofs(sb, o + off), sa, off, sh)
+                S = self._merge_values(np.stack([vals[a] for a, _ in pairs[todo].tolist()]),
+                                       np.stack([vals[b] for _, b in pairs[todo].tolist()]),
+                                       f1, f2, from_b, n, ni)
+                for k, Sk in zip(todo, S, strict=True):
+                    out[k] = c = memo.store((sh, *pairs[k].tolist()), Sk)
+                    vals[c] = Sk
+            ids[sh] = out[inv.ravel()]
+        return np.stack([vals[int(c)] for c in ids[tuple(shape)]])
+
+    def _memo_for(self, omega, wk, wm) -> _Memo:
+        """The store of block Schur complements at ``omega``.
+
+        0/1 designs share one store across calls; grey weights get a fresh one that keeps
+        nothing.
+        """
+        if not (np.array_equal(wk, wm) and np.isin(wk, (0.0, 1.0)).all()):
+            return _Memo(0)
+        if self._memo is None or self._memo[0] != omega:
+            self._memo = (omega, _Memo(self.memo_bytes))
+        return self._memo[1]
 
     def schur(self, wk: np.ndarray, wm: np.ndarray, omega: complex,
               *, symmetric: bool | None = None) -> np.ndarray:
@@ -308,19 +471,25 @@ class GridCondensation:
         wk, wm = np.asarray(wk, dtype=float), np.asarray(wm, dtype=float)
         decouple = c.untouched(np.maximum(np.abs(wk), np.abs(wm))).astype(float)
         leaves = self._leaves(wk, wm, omega, decouple)
+        memo = self._memo_for(omega, wk, wm)
+        classes = self._classes(wk, wm, decouple, memo).reshape(M, M)
         if symmetric is None:
             grids = (wk.reshape(M, M), wm.reshape(M, M))
             symmetric = all(np.array_equal(g, g[:, ::-1]) and np.array_equal(g, g[::-1])
                             for g in grids)
         m = M // 2
         if symmetric:  # one quadrant, its mirror image, and the bottom half's
-            bl = self._block(leaves, (m, m), np.array([[0, 0]]))
+            o = np.array([[0, 0]])
+            bl = _Batch(self._block_dofs((m, m), o),
+                        self._block(leaves, classes, (m, m), o, memo))
             bottom = self._merge_mirror(bl, 0, (m, M))
             top = self._merge_mirror(bottom, 1, (M, M))
         else:
-            halves = self._block(leaves, (m, M), np.array([[0, 0], [m, 0]]))
-            top = self._merge(_Batch(halves.dofs[:1], halves.S[:1]),
-                              _Batch(halves.dofs[1:], halves.S[1:]), (m, M), (m, 0), (M, M))
+            o = np.array([[0, 0], [m, 0]])
+            dofs, S = self._block_dofs((m, M), o), self._block(leaves, classes, (m, M), o,
+                                                               memo)
+            top = self._merge(_Batch(dofs[:1], S[:1]), _Batch(dofs[1:], S[1:]), (m, M),
+                              (m, 0), (M, M))
         order = np.argsort(top.dofs[0])
         if not np.array_equal(top.dofs[0][order], self.sides):
             raise RuntimeError("the nested dissection did not end on the cell's sides")

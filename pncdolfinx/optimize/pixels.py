@@ -363,7 +363,8 @@ class PixelEvaluator(CondensedEvaluator):
         T = self.S.copy()
         p = self._sides_in_gamma
         T[np.ix_(p, p)] += self.nested.schur(wk, wm, self.omega)
-        return sl.solve(T, self.g, overwrite_a=True, check_finite=False)
+        # complex-symmetric (the PML operator and both Schur complements): LDL^T
+        return sl.solve(T, self.g, overwrite_a=True, check_finite=False, assume_a="sym")
 
     def _solve(self, design: np.ndarray, key: str) -> Evaluation:
         t0 = time.perf_counter()

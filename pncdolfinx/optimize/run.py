@@ -73,6 +73,9 @@ class Optimization:
             mode is the starting resonance; 0.5: grey).
         binary_from: from this beta on (real frequency), every iterate's thresholded
             design is scored too, and the best feasible one is the result.
+        polish_rounds: after the density run, at most this many exact single-orbit flips of
+            the binary design (:mod:`pncdolfinx.optimize.polish`; 0: none).
+        polish_q: the Q_s levels of the polish (complex frequencies), then the real one.
         population, crossover, mutation, adaptive, elitism, selection, tournament_size,
         crossover_kind, unique, seed: the GA options (:class:`GAOptions`); ``unique``
             compares designs by their filtered pixels, the evaluation cache's key.
@@ -95,6 +98,8 @@ class Optimization:
     q_smooth: tuple = (30.0, 100.0, 1e3, 1e4)
     start: float = 1.0
     binary_from: float = 16.0
+    polish_rounds: int = 100
+    polish_q: tuple = (1e3, 1e4)
     population: int = 20
     crossover: float = 0.9
     mutation: float = 0.02
@@ -145,7 +150,13 @@ class Optimization:
                "the adjoint optimizer runs on the pixel evaluator")
         _check("Optimization", "start", self.start, _finite(self.start)
                and 0 <= self.start <= 1, "must lie in [0, 1]")
+        check_count("Optimization", "polish_rounds", self.polish_rounds)
+        _check("Optimization", "polish_q", self.polish_q,
+               isinstance(self.polish_q, (tuple, list))
+               and all(_finite(q) and q > 0 for q in self.polish_q),
+               "must be a list of positive quality factors")
         object.__setattr__(self, "q_smooth", tuple(float(q) for q in self.q_smooth))
+        object.__setattr__(self, "polish_q", tuple(float(q) for q in self.polish_q))
         self.ga_options(0)  # validates the GA fields
 
     def ga_options(self, stage: int) -> GAOptions:
@@ -183,7 +194,7 @@ class OptimizationResult:
                 "N": int(self.best_design.shape[0]), "history": self.history}
 
 
-_EXTENDS = ("generations", "refine_generations", "iterations")
+_EXTENDS = ("generations", "refine_generations", "iterations", "polish_rounds")
 
 
 def run_key(cfg, opt: Optimization) -> str:
