@@ -2,7 +2,9 @@
 
 On the default 21a x 14.7a drop filter (SH and P) at N = 60 and N = 30, both on the 60 x 60
 pixel grid of the two GA stages: the one-off precomputation (time and memory), the
-per-candidate time of the pixel evaluator (candidates assembled from pixel matrices), the
+per-candidate time of the pixel evaluator (candidates assembled from pixel matrices; also
+for mutants of one parent, as in a GA's late generations, where the memo of block Schur
+complements is reused), the
 gmsh-cavity condensed evaluator (each cavity meshed by gmsh) and the remesh-everything
 evaluator, on the same random feasible designs, with their ratios and fitness differences.
 Ends with the time of a paper-scale run (20 individuals x 1000 generations at 30 x 30 +
@@ -33,6 +35,26 @@ TARGET = {"sh": 0.6263142, "inplane": 0.5243017}
 
 def rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def children(pe, parent, n: int, rate: float = 0.02) -> float:
+    """Per-candidate time of feasible mutants of ``parent`` (a GA's late generations)."""
+    import numpy as np
+
+    from pncdolfinx.geometry.design import decode, encode
+
+    rng = np.random.default_rng(5)
+    genes = encode(parent)
+    kids = []
+    while len(kids) < n:
+        g = genes ^ (rng.random(len(genes)) < rate).astype(genes.dtype)
+        d, key, violation = pe.prepare(decode(g, parent.shape[0]))
+        if not violation and key not in pe.cache:
+            kids.append(d)
+    t0 = time.perf_counter()
+    for d in kids:
+        pe.evaluate(d)
+    return (time.perf_counter() - t0) / n
 
 
 def main() -> None:
@@ -71,6 +93,7 @@ def main() -> None:
                 pix = [pe.evaluate(d) for d in ds[1:]]
                 tp = (time.perf_counter() - t0) / len(pix)
                 t_solve = sum(e.seconds["solve"] for e in pix) / len(pix)
+                tk = children(pe, ds[1], args.designs)
                 ce = CondensedEvaluator(cfg, pol, W, cache=cache, segments_per_pixel=60 // N)
                 t0 = time.perf_counter()
                 cond = [ce.evaluate(d) for d in ds[1:]]
@@ -80,7 +103,8 @@ def main() -> None:
                         f"{len(pe.gamma)} dofs, cavity {pe.pixels.n_dofs} dofs; "
                         f"precomputation {pre:.1f} s, +{m1 - m0:.0f} MiB peak RSS\n"
                         f"    pixel {tp:.4f} s per candidate (condensation + solve "
-                        f"{t_solve:.4f} s); "
+                        f"{t_solve:.4f} s); GA-like children of one parent (2% of the "
+                        f"genes flipped) {tk:.4f} s, the block memo reused; "
                         f"gmsh cavity {tc:.4f} s; ratio {tc / tp:.1f}x; max |fitness "
                         f"difference| {diff:.2e}")
                 if args.full_designs:

@@ -4,12 +4,13 @@
    default 21a x 14.7a SH drop filter (serial): the condensed evaluator (the default:
    filter, cavity mesh + assembly, solve) and the full evaluator (filter, mesh, assemble,
    solve).
-2. Evaluations per second through the MPI driver (``pnc optimize``, condensed evaluator,
-   30 x 30) on 1 and 2 ranks, measured in this run by starting the driver under mpiexec:
+2. Evaluations per second through the MPI driver (``pnc optimize``, the default pixel
+   evaluator, 30 x 30) on 1 and 2 ranks, measured in this run by starting the driver under mpiexec:
    the steady rate (median over generations 1.. of new evaluations / wall time, from
    ``history.json``) and the rate with the set-up included.
 
     .venv/bin/python benchmarks/optimize.py [--small] [--designs 3] [--population 20]
+        [--generations 30] [--rate-only] [--cache DIR]
 
 ``--small`` uses a 9a x 6.7a device (a quick check of the script itself).
 """
@@ -102,10 +103,15 @@ def main() -> None:
     p.add_argument("--designs", type=int, default=3)
     p.add_argument("--population", type=int, default=20)
     p.add_argument("--generations", type=int, default=30)
+    p.add_argument("--rate-only", action="store_true",
+                   help="only part 2 (the MPI driver's evaluations per second)")
+    p.add_argument("--cache", help="reuse this mesh cache (default: a new temporary one)")
     args = p.parse_args()
     cfg = DeviceConfig(**SMALL) if args.small else DeviceConfig()
-    with tempfile.TemporaryDirectory() as cache:
-        time_split(cfg, args.designs, cache)
+    with tempfile.TemporaryDirectory() as tmp:
+        cache = args.cache or tmp
+        if not args.rate_only:
+            time_split(cfg, args.designs, cache)
         eval_rate(args.small, args.population, args.generations, cache)
 
 

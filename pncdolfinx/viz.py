@@ -454,7 +454,11 @@ def plot_adjoint_history(history: list[dict], out: str | Path, *, title: str = "
         bi, bJ = np.array(binary).T
         ax.semilogy(bi, np.maximum(bJ, 1e-12), ".", color="#ff7f0e", ms=3,
                     label="binary design")
-    polish = [h["iteration"] for h in history if h.get("stage") == "polish"]
+    for h in history:
+        if h.get("stage") == "result":
+            ax.semilogy([h["iteration"]], [max(h["J"], 1e-12)], "*", color="#2ca02c", ms=9,
+                        label=f"result {h['J']:.3g}")
+    polish = [h["iteration"] for h in history if h.get("stage") in ("polish", "result")]
     if polish:
         for a in (ax, ax2):
             a.axvspan(min(polish) - 0.5, max(polish) + 0.5, color="#2ca02c", alpha=0.12,
@@ -469,6 +473,8 @@ def plot_adjoint_history(history: list[dict], out: str | Path, *, title: str = "
         for a in (ax, ax2):
             a.axvline(i0, color="#1f77b4", lw=0.6, alpha=0.6)
         q = h["q_smooth"]
+        if h.get("stage") == "result":
+            continue
         head = "polish" if h.get("stage") == "polish" else f"β {h['beta']:g}"
         ax.annotate(f"{head}\n" + (f"Q_s {q:.0e}" if q else "real W"), (i0, 1.0),
                     xycoords=("data", "axes fraction"), fontsize=7, va="top")

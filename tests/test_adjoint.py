@@ -90,16 +90,15 @@ polish_q = [1000.0]"""))
     # target 0.6263: the smoothed and the real-frequency objectives fall well below 1
     assert min(h["J"] for h in hist if h["q_smooth"] is None) < 0.3
     res = json.loads((out / "result.json").read_text())
-    mma = [h for h in hist if h.get("stage") != "polish"]
+    mma = [h for h in hist if "stage" not in h]
     polished = [h for h in hist if h.get("stage") == "polish"]
     assert len(mma) <= 100 and len(polished) <= 2
     scored = [h["J_binary"] for h in mma if "J_binary" in h]
     # the polish starts from the best binary design seen and never makes it worse
     assert res["best_fitness"] <= min(scored) + 1e-12
     assert res["best_fitness"] < 0.9
-    real = [h["J"] for h in polished if h["q_smooth"] is None]
-    if real:
-        assert res["best_fitness"] == pytest.approx(real[-1])
+    final = [h for h in hist if h.get("stage") == "result"]
+    assert len(final) == 1 and final[0]["J"] == pytest.approx(res["best_fitness"], abs=0)
     assert (out / "polish.npz").exists()
     assert (out / "history.png").stat().st_size > 5000
     assert main(argv) == 2  # a second run into the same folder is refused

@@ -256,7 +256,11 @@ def _polished(result, cfg, opt, out, comm, cache, resume, progress, config_key):
     state = polish(result.best_design, make, list(opt.polish_q), rounds=opt.polish_rounds,
                    comm=comm, path=out / "polish.npz", key=config_key, resume=resume,
                    progress=say, iteration0=n_mma)
-    history = result.history + state["history"]
+    # the result: the polished design at the real frequency (also when no round improved it)
+    history = result.history + state["history"] + [
+        {"iteration": n_mma + len(state["history"]) + 1, "J": float(state["J"]),
+         "q_smooth": None, "stage": "result", "J_binary": float(state["J"]),
+         "grayness": 0.0}]
     if comm.rank == 0:
         (out / "adjoint_history.json").write_text(json.dumps(history, indent=1))
     say(f"polish: E/E_ref = {state['J']:.5g} after {len(state['history'])} rounds "
