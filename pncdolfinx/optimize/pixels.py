@@ -367,9 +367,12 @@ class PixelEvaluator(CondensedEvaluator):
         return sl.solve(T, self.g, overwrite_a=True, check_finite=False, assume_a="sym")
 
     def _solve(self, design: np.ndarray, key: str) -> Evaluation:
+        from pncdolfinx.parallel import one_blas_thread
+
         t0 = time.perf_counter()
         w = self.weights(design)
-        u = self.gamma_solution(w, w)
+        with one_blas_thread():  # small dense matrices: threads only cost here
+            u = self.gamma_solution(w, w)
         t1 = time.perf_counter()
         E, phi_out = self._outputs(self.u0_mon - self.X_mon @ u)
         return Evaluation(self.fitness(E), True, E=E, key=key,
