@@ -169,7 +169,7 @@ def _load(path: Path, key: str) -> dict:
 def polish(design: np.ndarray, make_evaluator, levels: list, *, rounds: int, comm,
            path: Path, key: str = "", resume: bool = False, progress=None,
            iteration0: int = 0) -> dict:
-    """Steepest descent over single-orbit flips, level by level (collective on ``comm``).
+    """Steepest descent over the moves of :func:`moves`, level by level (collective).
 
     Args:
         design: the binary, filtered, feasible starting design (N x N).
@@ -177,7 +177,7 @@ def polish(design: np.ndarray, make_evaluator, levels: list, *, rounds: int, com
             at the complex frequency of Q_s = q, or at the real one for ``None``), called on
             every rank.
         levels: the Q_s values, in order; the real frequency is added last.
-        rounds: the most rounds (accepted flips) in all levels together.
+        rounds: the most rounds (accepted moves) in all levels together.
         comm: the ranks that share the moves of a round.
         path: the state file (``polish.npz``), written by rank 0.
         key: the run's configuration key (a resumed state of another key is refused).
@@ -231,7 +231,8 @@ def polish(design: np.ndarray, make_evaluator, levels: list, *, rounds: int, com
                     scores[i] = f
             state["solves"] += comm.allreduce(solved)
             best = int(np.argmin(scores)) if cands else -1
-            if best < 0 or not scores[best] < state["J"] * (1 - 1e-9):
+            # a strict decrease (the fitness of a raising filter, 1 - E/E_ref, can be < 0)
+            if best < 0 or not scores[best] < state["J"] - 1e-9 * abs(state["J"]):
                 break
             state["design"] = cands[best][1]
             state["J"] = float(scores[best])
