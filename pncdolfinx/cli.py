@@ -472,7 +472,8 @@ def _fail(command: str, message: str, code: int) -> None:
     An error raised on one rank only (a bad output path seen by rank 0, a corrupt log)
     would leave the others waiting in a collective for ever: the run is aborted instead.
     Rank 0 prints; another rank prints only when it is still alive after a moment (so the
-    error was its alone).
+    error was its alone). The printing rank waits half a second before the abort, so that
+    mpiexec passes its line on.
     """
     world = _world()
     if world is None or world.size == 1:
@@ -482,6 +483,9 @@ def _fail(command: str, message: str, code: int) -> None:
         time.sleep(1.0)
     print(f"pnc {command}: {message}" + (f" [rank {world.rank}]" if world.rank else ""),
           file=sys.stderr, flush=True)
+    # mpiexec forwards a rank's stderr through its proxy; an abort at once can kill the
+    # proxy before it has passed the line on (seen under load: exit 2, empty stderr)
+    time.sleep(0.5)
     world.Abort(code)
 
 
