@@ -37,9 +37,7 @@ candidate, and scored by the same evaluator.
 
 from __future__ import annotations
 
-import hashlib
 import json
-import os
 import time
 import zipfile
 from dataclasses import dataclass
@@ -279,7 +277,7 @@ def _run(cfg, opt, out, ckpt, cache, resume, progress, config_key):
     import nlopt
     from mpi4py import MPI
 
-    from pncdolfinx.optimize.checkpoint import CheckpointError
+    from pncdolfinx.optimize.checkpoint import CheckpointError, arrays_digest
     from pncdolfinx.optimize.pixels import PixelEvaluator
     from pncdolfinx.optimize.run import OptimizationResult
 
@@ -296,7 +294,8 @@ def _run(cfg, opt, out, ckpt, cache, resume, progress, config_key):
             raise CheckpointError(f"--resume: no adjoint checkpoint in {out}")
         try:
             d = np.load(ckpt)
-            if "sha256" in d.files and str(d["sha256"]) != _digest({k: d[k] for k in _SAVED}):
+            if "sha256" in d.files and str(d["sha256"]) != arrays_digest(
+                    {k: d[k] for k in _SAVED}, _SAVED):
                 raise CheckpointError(f"{ckpt} is corrupted: its content does not match its "
                                       "SHA-256; delete it and run again without --resume")
             if str(d["key"]) != config_key:
@@ -396,19 +395,10 @@ def _run(cfg, opt, out, ckpt, cache, resume, progress, config_key):
 _SAVED = ("x", "step", "inner", "history", "key", "binary", "binary_J", "binary_iteration")
 
 
-def _digest(arrays: dict) -> str:
-    h = hashlib.sha256()
-    for name in _SAVED:
-        a = np.ascontiguousarray(arrays[name])
-        h.update(name.encode() + str(a.dtype).encode() + str(a.shape).encode() + a.tobytes())
-    return h.hexdigest()
-
-
 def _save(path: Path, x, step, inner, history, key, binary) -> None:
-    tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
+    from pncdolfinx.optimize.checkpoint import save_npz_checked
+
     design = binary["design"] if binary["design"] is not None else np.zeros((0, 0))
-    arrays = {k: np.asarray(v) for k, v in dict(
-        x=x, step=step, inner=inner, history=json.dumps(history), key=key, binary=design,
-        binary_J=binary["J"], binary_iteration=binary["iteration"]).items()}
-    np.savez(tmp, sha256=_digest(arrays), **arrays)
-    tmp.replace(path)
+    save_npz_checked(path, dict(x=x, step=step, inner=inner, history=json.dumps(history),
+                                key=key, binary=design, binary_J=binary["J"],
+                                binary_iteration=binary["iteration"]), _SAVED)

@@ -168,6 +168,23 @@ def resume(path, config_key: str, key=None) -> tuple[GeneticAlgorithm, dict]:
     return GeneticAlgorithm.from_state(state["ga"], key=key), state["extra"]
 
 
+def arrays_digest(arrays: dict, names) -> str:
+    """SHA-256 of the named arrays (name, dtype, shape and bytes of each, in ``names`` order)."""
+    h = hashlib.sha256()
+    for name in names:
+        a = np.ascontiguousarray(arrays[name])
+        h.update(name.encode() + str(a.dtype).encode() + str(a.shape).encode() + a.tobytes())
+    return h.hexdigest()
+
+
+def save_npz_checked(path: Path, arrays: dict, names) -> None:
+    """Write ``arrays`` to ``path`` with their digest, atomically (a per-process name, renamed)."""
+    arrays = {k: np.asarray(v) for k, v in arrays.items()}
+    tmp = Path(path).with_suffix(f".{os.getpid()}.tmp.npz")
+    np.savez(tmp, sha256=arrays_digest(arrays, names), **arrays)
+    tmp.replace(path)
+
+
 def design_key(array) -> str:
     """Short, exact string key of a 0/1 design or gene vector (for the evaluation cache).
 

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import time
 import zipfile
 from pathlib import Path
@@ -127,30 +126,21 @@ def moves(design: np.ndarray, prepare, *, block: int = 2) -> list[tuple[tuple, n
 _SAVED = ("design", "level", "J", "history", "key", "solves")
 
 
-def _digest(arrays: dict) -> str:
-    h = hashlib.sha256()
-    for name in _SAVED:
-        a = np.ascontiguousarray(arrays[name])
-        h.update(name.encode() + str(a.dtype).encode() + str(a.shape).encode() + a.tobytes())
-    return h.hexdigest()
-
-
 def _save(path: Path, state: dict, key: str) -> None:
-    tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-    arrays = {k: np.asarray(v) for k, v in dict(
-        design=state["design"], level=state["level"], J=state["J"],
-        history=json.dumps(state["history"]), key=key, solves=state["solves"]).items()}
-    np.savez(tmp, sha256=_digest(arrays), **arrays)
-    tmp.replace(path)
+    from pncdolfinx.optimize.checkpoint import save_npz_checked
+
+    save_npz_checked(path, dict(design=state["design"], level=state["level"], J=state["J"],
+                                history=json.dumps(state["history"]), key=key,
+                                solves=state["solves"]), _SAVED)
 
 
 def _load(path: Path, key: str) -> dict:
-    from pncdolfinx.optimize.checkpoint import CheckpointError
+    from pncdolfinx.optimize.checkpoint import CheckpointError, arrays_digest
 
     try:
         d = np.load(path)
         arrays = {k: d[k] for k in _SAVED}
-        if str(d["sha256"]) != _digest(arrays):
+        if str(d["sha256"]) != arrays_digest(arrays, _SAVED):
             raise CheckpointError(f"{path} is corrupted: its content does not match its "
                                   "SHA-256; delete it to polish again from the adjoint design")
     except CheckpointError:
