@@ -73,13 +73,15 @@ def test_nested_dissection_equals_the_sparse_schur_complement(pol):
     Both paths (one mirrored quadrant, four quadrants), 0/1 and grey weights, a complex
     frequency, and a grid whose blocks split unevenly (M = 10: 5 = 2 + 3). The 0/1 designs
     share their repeated blocks within a call and across calls (the memo of block Schur
-    complements), also when the memo evicts all but one block (``tiny``).
+    complements), also when the memo evicts all but one block (``tiny``). Added in place
+    into a matrix in the order of its last merge (the pixel evaluator's Gamma system), it
+    is the same.
     """
     import scipy.sparse.linalg as spl
 
     from pncdolfinx.optimize.nested import GridCondensation
 
-    rng = np.random.default_rng(4)
+    rng, place = np.random.default_rng(4), np.random.default_rng(5)
     for M in (2, 6, 10):
         pc = PixelCell(Rect(0.0, 0.0, 1.0, 1.0), M, polarization=pol, lam_hat=1.17)
         gc = GridCondensation(pc)
@@ -114,6 +116,13 @@ def test_nested_dissection_equals_the_sparse_schur_complement(pol):
                 if symmetric:  # the general path gives the same
                     S4 = gc.schur(wk, wm, omega, symmetric=False)
                     assert np.abs(S4 - ref).max() < 1e-11 * np.abs(ref).max()
+                # added in place into a matrix in the order of gc.order, both paths
+                r = np.searchsorted(s, gc.order)
+                base = place.random((len(s), len(s))) + 0j
+                for sym in {symmetric, False}:
+                    got = gc.schur(wk, wm, omega, out=base.copy(), symmetric=sym)
+                    assert np.abs(got - base - ref[np.ix_(r, r)]).max() <= (
+                        1e-11 * np.abs(ref).max())
 
 
 def test_upsample_keeps_blocks():

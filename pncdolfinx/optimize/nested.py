@@ -96,6 +96,8 @@ class GridCondensation:
 
     Attributes:
         sides: the cell dofs on its four sides, in the order of :meth:`schur`'s result.
+        order: the same dofs in the order :meth:`schur` accumulates into ``out`` (the
+            order the last mirror merge produces by blocks).
     """
 
     def __init__(self, cell):
@@ -134,6 +136,15 @@ class GridCondensation:
         self.sides = np.sort(cell.boundary())
         # mirror images of the dofs: x -> 1 - x and y -> 1 - y (with the sign of u_x, u_y)
         self._mirror = [self._mirror_map(axis) for axis in (0, 1)]
+        # the order of the result: that of the symmetric path's last merge (by blocks)
+        m, o = M // 2, np.zeros((1, 2), dtype=np.int64)
+        quad = _Batch(self._block_dofs((m, m), o), None)
+        kept = self._mirror_merge_map(quad, 0, (m, M), then=(1, (M, M)))[1]
+        self.order = self._top_layout(kept, 1, (M, M))[3]
+        if not np.array_equal(np.sort(self.order), self.sides):
+            raise RuntimeError("the nested dissection does not end on the cell's sides")
+        self._in_order = np.full(cell.n_dofs, -1)
+        self._in_order[self.order] = np.arange(len(self.order))
 
     # ------------------------------------------------------------------ geometry
     def _origin(self, pixels: np.ndarray) -> np.ndarray:
@@ -161,33 +172,36 @@ class GridCondensation:
         return perm, sign
 
     # ------------------------------------------------------------------ numerics
-    def _leaves(self, wk, wm, omega, decouple) -> np.ndarray:
-        """Schur complement of every pixel onto its side dofs: ``(M*M, n_side, n_side)``."""
+    def _leaves(self, wk, wm, omega, add, pixels: np.ndarray) -> np.ndarray:
+        """Schur complement of ``pixels`` onto their side dofs: ``(len(pixels), n_s, n_s)``.
+
+        ``add`` holds each pixel's share of the decoupling terms (u = 0 on dofs no weighted
+        pixel touches), per local dof.
+        """
         c = self.cell
         s = self._leaf_side
-        add = decouple[c.pixel_dofs] / self._share[c.pixel_dofs]  # u = 0, shared by pixels
+        kind, wk, wm, add = c.kind[pixels], wk[pixels], wm[pixels], add[pixels]
         if np.array_equal(wk, wm) and np.isin(wk, (0.0, 1.0)).all():
-            # a 0/1 design: every pixel is a solid one (cached per frequency) or nothing
+            # 0/1 weights: a solid pixel (cached per frequency) or nothing
             if self._solid is None or self._solid[0] != omega:
                 self._solid = (omega, self._schur_pixel(c.K_loc - omega**2 * c.M_loc))
-            L = self._solid[1][c.kind] * wk[:, None, None]
+            L = self._solid[1][kind] * wk[:, None, None]
             k = np.arange(len(s))
             L[:, k, k] += add[:, s]
             return L
-        A = (wk[:, None, None] * c.K_loc[c.kind] - omega**2 * wm[:, None, None]
-             * c.M_loc[c.kind]).astype(complex)
+        A = (wk[:, None, None] * c.K_loc[kind] - omega**2 * wm[:, None, None]
+             * c.M_loc[kind]).astype(complex)
         k = np.arange(c.n_loc)
         A[:, k, k] += add
         return self._schur_pixel(A)
 
-    def _classes(self, wk, wm, decouple, memo: _Memo) -> np.ndarray:
+    def _classes(self, wk, wm, add, memo: _Memo) -> np.ndarray:
         """A class per pixel: pixels of one class have the same leaf matrix.
 
         A leaf is a function of the pixel's kind (its diagonal), its two weights and the
         decoupling terms on its dofs (which count the pixels sharing each dof).
         """
         c = self.cell
-        add = decouple[c.pixel_dofs] / self._share[c.pixel_dofs]
         rows = np.column_stack([c.kind, wk, wm, add])
         order = np.lexsort(rows.T[::-1])  # exact row classes (np.unique(axis=0) is slow)
         srt = rows[order]
@@ -267,8 +281,13 @@ class GridCondensation:
         S = self._merge_values(a.S, b.S, first, second, from_b, n, ni)
         return _Batch(np.concatenate([a.dofs, b.dofs], axis=1)[:, src], S)
 
-    def _mirror_merge_map(self, a: _Batch, axis: int, shape):
-        key = ("mirror", a.dofs.shape[1], axis, shape)
+    def _mirror_merge_map(self, a: _Batch, axis: int, shape, then=None):
+        """Index maps of :meth:`_merge_mirror`.
+
+        ``then = (axis, shape)`` of the next mirror merge orders the merged block's dofs as
+        :meth:`_top_layout` wants them.
+        """
+        key = ("mirror", a.dofs.shape[1], axis, shape, then)
         if key in self._maps:
             return self._maps[key]
         u = self._unit
@@ -285,6 +304,8 @@ class GridCondensation:
         kept = union[keep]
         canon = np.lexsort(tuple(k[keep][:, c] for c in (2, 1, 0)))
         kept = kept[canon]
+        if then is not None:
+            kept = kept[self._top_layout(kept, *then)[0]]
         where = {dof: i for i, dof in enumerate(kept)}
         n_a, nk = len(d), len(kept)
         pools, coef = [], np.zeros((2, nk))
@@ -317,15 +338,15 @@ class GridCondensation:
         self._maps[key] = out
         return out
 
-    def _merge_mirror(self, a: _Batch, axis: int, shape) -> _Batch:
+    def _merge_mirror(self, a: _Batch, axis: int, shape, then=None) -> _Batch:
         """Merge a single block with its mirror image (across the cell's centre line).
 
         The merged operator commutes with the mirror, so it splits into the mirror-even
         and mirror-odd parts, each a quarter of the work of the merged block's elimination:
         in either part the operator is twice a's, scaled by 1/sqrt(2) on the dofs off the
-        mirror line.
+        mirror line. ``then``: see :meth:`_mirror_merge_map`.
         """
-        pools, kept, _ = self._mirror_merge_map(a, axis, shape)
+        pools, kept, _ = self._mirror_merge_map(a, axis, shape, then)
         flat_a = a.S[0].ravel()
         parts = []
         for gather, scale, n, ne, _, _ in pools:
@@ -339,6 +360,84 @@ class GridCondensation:
         for _, _, _, _, flat, coef in pools:
             S += coef * pool[flat]  # -1: the zero at the end
         return _Batch(kept[None, :], S.reshape(1, len(kept), len(kept)))
+
+    def _top_layout(self, dofs: np.ndarray, axis: int, shape):
+        """The last mirror merge as slices: its input order, and the merged block's.
+
+        A block's dofs ordered ``[L-e, L+e, L+o, A, L-o]`` (on the mirror line: odd and even
+        ones, eliminated ``e`` or on the outer sides ``o``; then the dofs off the line, A)
+        make both parts of the merge contiguous slices: even ``[L+e | L+o, A]``, odd
+        ``[L-e | A, L-o]``. The merged block's dofs are ``[A, A', L+o, L-o]`` with A' the
+        images of A, so the result is written in blocks, with no index maps.
+
+        Returns ``(order, counts, sigma, merged)``: the permutation of ``dofs`` into that
+        order, the five counts, the mirror's sign of each A dof and the merged dofs.
+        """
+        key = ("top", dofs.tobytes(), axis, shape)
+        if key in self._maps:
+            return self._maps[key]
+        u = self._unit
+        perm, sign = self._mirror[axis]
+        iface = perm[dofs] == dofs
+        sig = sign[dofs]
+        k = self._key(dofs, self._ij[dofs].min(axis=0))
+        h, w = shape
+        outer = (k[:, 0] == 0) | (k[:, 0] == h * u) | (k[:, 1] == 0) | (k[:, 1] == w * u)
+        groups = [iface & (sig < 0) & ~outer, iface & (sig > 0) & ~outer,
+                  iface & (sig > 0) & outer, ~iface, iface & (sig < 0) & outer]
+        order = np.concatenate([np.flatnonzero(g) for g in groups])
+        counts = tuple(int(g.sum()) for g in groups)
+        A = dofs[groups[3]]
+        merged = np.concatenate([A, perm[A], dofs[groups[2]], dofs[groups[4]]])
+        self._maps[key] = out = (order, counts, sign[A], merged)
+        return out
+
+    def _merge_top(self, a: _Batch, axis: int, shape, out: np.ndarray) -> None:
+        """The last mirror merge (a in :meth:`_top_layout` order), added into ``out``.
+
+        ``out`` is in the order of :attr:`order`. Each part of the merge is eliminated on
+        slices of a's matrix, and mapped back by blocks:
+
+            [A, A]  = (P + Q) / 2          [A, A']  = (P - Q) s / 2
+            [A', A'] = s (P + Q) s / 2     [L+, L+] = 2 E+,  [L-, L-] = 2 D-
+            [A, L+] = E_A+,  [A', L+] = s E_A+,  [A, L-] = D_A-,  [A', L-] = -s D_A-
+
+        with E, D the even and odd parts' Schur complements (P, Q their A blocks) and s the
+        mirror's sign of each A dof.
+        """
+        _, (n1, n2, n3, nA, n5), sig, _ = self._top_layout(a.dofs[0], axis, shape)
+        S = a.S[0]
+
+        def part(e: slice, k: slice):
+            R = S[k, k]
+            if e.stop > e.start:
+                R = R - S[k, e] @ np.linalg.solve(S[e, e], S[e, k])
+            return R
+
+        E = part(slice(n1, n1 + n2), slice(n1 + n2, n1 + n2 + n3 + nA))  # [L+o, A]
+        D = part(slice(0, n1), slice(n1 + n2 + n3, n1 + n2 + n3 + nA + n5))  # [A, L-o]
+        P, Q = E[n3:, n3:], D[:nA, :nA]
+        a_, b_ = slice(0, nA), slice(nA, 2 * nA)
+        lp, lm = slice(2 * nA, 2 * nA + n3), slice(2 * nA + n3, 2 * nA + n3 + n5)
+        plus, minus = 0.5 * (P + Q), 0.5 * (P - Q)
+        out[a_, a_] += plus
+        out[a_, b_] += minus * sig[None, :]
+        out[b_, a_] += sig[:, None] * minus
+        out[b_, b_] += sig[:, None] * plus * sig[None, :]
+        if n3:
+            EA, EL = E[n3:, :n3], E[:n3, n3:]
+            out[a_, lp] += EA
+            out[b_, lp] += sig[:, None] * EA
+            out[lp, a_] += EL
+            out[lp, b_] += EL * sig[None, :]
+            out[lp, lp] += 2.0 * E[:n3, :n3]
+        if n5:
+            DA, DL = D[:nA, nA:], D[nA:, :nA]
+            out[a_, lm] += DA
+            out[b_, lm] -= sig[:, None] * DA
+            out[lm, a_] += DL
+            out[lm, b_] -= DL * sig[None, :]
+            out[lm, lm] += 2.0 * D[nA:, nA:]
 
     def _split(self, shape):
         """The two halves of a block (along its longer side) and the second's offset."""
@@ -397,13 +496,14 @@ class GridCondensation:
         self._maps[key] = plan
         return plan
 
-    def _block(self, leaves: np.ndarray, classes: np.ndarray, shape,
-               origins: np.ndarray, memo: _Memo) -> np.ndarray:
+    def _block(self, leaves, classes: np.ndarray, shape, origins: np.ndarray,
+               memo: _Memo) -> np.ndarray:
         """Schur complements of the blocks of ``shape`` (rows, cols) at pixel ``origins``.
 
         A block is fixed by the classes of its two halves, so every distinct block is
         merged once (all-solid and all-void regions, repeated patterns), and blocks already
         in ``memo`` (from earlier designs at this frequency) are not merged again.
+        ``leaves(pixels)`` gives the leaf matrices of pixels (one per class is asked for).
         """
         M = self.cell.M
         o = np.zeros((1, 2), dtype=np.int64)  # index maps are those of any translate
@@ -413,12 +513,14 @@ class GridCondensation:
             if ia is None:
                 p = origs[:, 0] * M + origs[:, 1]
                 ids[sh] = classes.ravel()[p]
-                for c, k in zip(*np.unique(ids[sh], return_index=True), strict=True):
-                    vals[int(c)] = leaves[p[k]]
+                uc, k = np.unique(ids[sh], return_index=True)
+                for c, L in zip(uc.tolist(), leaves(p[k]), strict=True):
+                    vals[c] = L
                 continue
             sa, sb, off = self._split(sh)
-            ca, cb = ids[sa][ia], ids[sb][ib]
-            pairs, inv = np.unique(np.column_stack([ca, cb]), axis=0, return_inverse=True)
+            # the pair of classes as one integer (classes are counted from 0, < 2^31)
+            pk, inv = np.unique((ids[sa][ia] << 31) | ids[sb][ib], return_inverse=True)
+            pairs = np.column_stack([pk >> 31, pk & (2**31 - 1)])
             out = np.empty(len(pairs), dtype=np.int64)
             todo = []
             for k, (a, b) in enumerate(pairs.tolist()):
@@ -452,9 +554,9 @@ class GridCondensation:
             self._memo = (omega, _Memo(self.memo_bytes))
         return self._memo[1]
 
-    def schur(self, wk: np.ndarray, wm: np.ndarray, omega: complex,
-              *, symmetric: bool | None = None) -> np.ndarray:
-        """The cavity operator K(wk) - omega^2 M(wm) condensed onto :attr:`sides`.
+    def schur(self, wk: np.ndarray, wm: np.ndarray, omega: complex, *,
+              symmetric: bool | None = None, out: np.ndarray | None = None) -> np.ndarray:
+        """The cavity operator K(wk) - omega^2 M(wm) condensed onto the cell's sides.
 
         Args:
             wk: stiffness weight of every pixel, ``M*M`` in design order.
@@ -462,17 +564,29 @@ class GridCondensation:
             omega: the (possibly complex) frequency.
             symmetric: the weights have both mirror symmetries of the cell (default:
                 checked), so one quadrant is computed and mirrored.
+            out: add the result to this square complex matrix, whose rows and columns are
+                the dofs of :attr:`order`, and return it. The last merge then writes its
+                blocks in place (the pixel evaluator keeps its Gamma system in that order).
 
         Returns:
-            The dense Schur complement, rows and columns in :attr:`sides` order.
+            The dense Schur complement, rows and columns in :attr:`sides` order, or ``out``.
         """
         c = self.cell
         M = c.M
         wk, wm = np.asarray(wk, dtype=float), np.asarray(wm, dtype=float)
+        if out is None:
+            S = self.schur(wk, wm, omega, symmetric=symmetric,
+                           out=np.zeros((len(self.order),) * 2, dtype=complex))
+            q = self._in_order[self.sides]
+            return S[np.ix_(q, q)]
         decouple = c.untouched(np.maximum(np.abs(wk), np.abs(wm))).astype(float)
-        leaves = self._leaves(wk, wm, omega, decouple)
+        add = decouple[c.pixel_dofs] / self._share[c.pixel_dofs]  # u = 0, shared by pixels
+
+        def leaves(pixels):
+            return self._leaves(wk, wm, omega, add, pixels)
+
         memo = self._memo_for(omega, wk, wm)
-        classes = self._classes(wk, wm, decouple, memo).reshape(M, M)
+        classes = self._classes(wk, wm, add, memo).reshape(M, M)
         if symmetric is None:
             grids = (wk.reshape(M, M), wm.reshape(M, M))
             symmetric = all(np.array_equal(g, g[:, ::-1]) and np.array_equal(g, g[::-1])
@@ -482,15 +596,15 @@ class GridCondensation:
             o = np.array([[0, 0]])
             bl = _Batch(self._block_dofs((m, m), o),
                         self._block(leaves, classes, (m, m), o, memo))
-            bottom = self._merge_mirror(bl, 0, (m, M))
-            top = self._merge_mirror(bottom, 1, (M, M))
-        else:
-            o = np.array([[0, 0], [m, 0]])
-            dofs, S = self._block_dofs((m, M), o), self._block(leaves, classes, (m, M), o,
-                                                               memo)
-            top = self._merge(_Batch(dofs[:1], S[:1]), _Batch(dofs[1:], S[1:]), (m, M),
-                              (m, 0), (M, M))
-        order = np.argsort(top.dofs[0])
-        if not np.array_equal(top.dofs[0][order], self.sides):
+            bottom = self._merge_mirror(bl, 0, (m, M), then=(1, (M, M)))
+            self._merge_top(bottom, 1, (M, M), out)
+            return out
+        o = np.array([[0, 0], [m, 0]])
+        dofs, S = self._block_dofs((m, M), o), self._block(leaves, classes, (m, M), o, memo)
+        top = self._merge(_Batch(dofs[:1], S[:1]), _Batch(dofs[1:], S[1:]), (m, M),
+                          (m, 0), (M, M))
+        t = self._in_order[top.dofs[0]]
+        if len(t) != len(self.order) or (t < 0).any():
             raise RuntimeError("the nested dissection did not end on the cell's sides")
-        return top.S[0][np.ix_(order, order)]
+        out[np.ix_(t, t)] += top.S[0]
+        return out

@@ -25,13 +25,13 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import scipy.linalg as sl
 import scipy.sparse as sp
 
 from pncdolfinx.optimize.condensed import CondensedEvaluator
 from pncdolfinx.optimize.evaluate import Evaluation
 from pncdolfinx.optimize.nested import GridCondensation
 from pncdolfinx.params import DeviceConfig, ParameterError
+from pncdolfinx.solvers.dense import solve_refined
 from pncdolfinx.solvers.lu import PatternLU
 
 __all__ = ["PixelCell", "PixelEvaluator", "upsample"]
@@ -300,9 +300,13 @@ class PixelEvaluator(CondensedEvaluator):
         self.nested = GridCondensation(pc)
         gpos = np.full(pc.n_dofs, -1)
         gpos[self._bnd] = self._match
-        self._sides_in_gamma = gpos[self.nested.sides]
-        if (self._sides_in_gamma < 0).any() or len(self.nested.sides) != len(self.gamma):
+        # the Gamma system kept in the nested dissection's order (its last merge writes
+        # blocks): S and the load permuted once
+        p = self._order_in_gamma = gpos[self.nested.order]
+        if (p < 0).any() or len(p) != len(self.gamma):
             raise RuntimeError("the pixel cell's sides do not match the exterior's Gamma")
+        self._S_ord = np.ascontiguousarray(self.S[np.ix_(p, p)])
+        self._g_ord = self.g[p]
         self._bordered = None
 
     def _bordered_system(self):
@@ -360,11 +364,13 @@ class PixelEvaluator(CondensedEvaluator):
 
     def gamma_solution(self, wk: np.ndarray, wm: np.ndarray) -> np.ndarray:
         """The solution on Gamma for these pixel weights (cavity condensed, one dense solve)."""
-        T = self.S.copy()
-        p = self._sides_in_gamma
-        T[np.ix_(p, p)] += self.nested.schur(wk, wm, self.omega)
-        # complex-symmetric (the PML operator and both Schur complements): LDL^T
-        return sl.solve(T, self.g, overwrite_a=True, check_finite=False, assume_a="sym")
+        T = self.nested.schur(wk, wm, self.omega, out=self._S_ord.copy())
+        # LU in single precision refined to double round-off (complex-symmetric: the PML
+        # operator and both Schur complements; an LDL^T in double if refinement stalls)
+        v = solve_refined(T, self._g_ord, symmetric=True)
+        u = np.empty_like(v)
+        u[self._order_in_gamma] = v
+        return u
 
     def _solve(self, design: np.ndarray, key: str) -> Evaluation:
         from pncdolfinx.parallel import one_blas_thread
