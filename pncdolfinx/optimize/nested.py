@@ -405,7 +405,9 @@ class GridCondensation:
         with E, D the even and odd parts' Schur complements (P, Q their A blocks) and s the
         mirror's sign of each A dof.
         """
-        _, (n1, n2, n3, nA, n5), sig, _ = self._top_layout(a.dofs[0], axis, shape)
+        order, (n1, n2, n3, nA, n5), sig, _ = self._top_layout(a.dofs[0], axis, shape)
+        if not np.array_equal(order, np.arange(len(order))):
+            raise RuntimeError("the last mirror merge got a block out of its layout order")
         S = a.S[0]
 
         def part(e: slice, k: slice):
