@@ -103,3 +103,23 @@ polish_q = [1000.0]"""))
     assert (out / "history.png").stat().st_size > 5000
     assert main(argv) == 2  # a second run into the same folder is refused
     assert main([*argv, "--resume"]) == 0  # a finished run resumes to its end
+
+
+def test_density_map_is_exactly_symmetric_near_the_threshold():
+    """rho^ and its thresholded design keep the 1/8 symmetry bit for bit.
+
+    The cone filter sums the same values in different orders for the images of a pixel, so
+    without symmetrization a design near rho = 1/2 (early iterations) thresholds into an
+    asymmetric 0/1 design, which the GA's encoding refuses.
+    """
+    from pncdolfinx.optimize.adjoint import DensityMap
+
+    dm = DensityMap(30, 60, 2 / 30)
+    x = 0.5 + 1e-13 * np.random.default_rng(7).standard_normal(dm.n)
+    rho, _ = dm.projected(x, 256.0)
+    r = rho.reshape(30, 30)
+    b = dm.binary(x, 256.0)
+    for g in (r, b):
+        assert np.array_equal(g, g.T) and np.array_equal(g, g[::-1])
+        assert np.array_equal(g, g[:, ::-1])
+    assert 0 < b.mean() < 1  # both states occur: the test is near the threshold

@@ -106,6 +106,10 @@ class DensityMap:
         self.P = _symmetry_matrix(self.N)
         self.F = _cone_filter(self.N, self.filter_radius * self.N)
         self.r = self.grid // self.N
+        # one pixel per orbit: the filtered field is read there and copied to the orbit, so
+        # that it keeps the symmetry bit for bit (the filter sums an orbit's values in
+        # different orders, and a design near rho = 1/2 would threshold asymmetrically)
+        self._rep = np.asarray(self.P.argmax(axis=0)).ravel()
 
     @property
     def n(self) -> int:
@@ -114,7 +118,7 @@ class DensityMap:
 
     def projected(self, x: np.ndarray, beta: float) -> tuple[np.ndarray, np.ndarray]:
         """rho^ on the N x N grid (raveled) and d rho^ / d rho~."""
-        rt = self.F @ (self.P @ x)
+        rt = self.P @ (self.F @ (self.P @ x))[self._rep]
         a, b = np.tanh(beta * self.eta), np.tanh(beta * (1 - self.eta))
         t = np.tanh(beta * (rt - self.eta))
         return (a + t) / (a + b), beta * (1 - t**2) / (a + b)
