@@ -155,6 +155,12 @@ class GridCondensation:
         rel = self._ij[dofs] - origin
         return np.column_stack([rel[:, 1], rel[:, 0], self._comp[dofs]])
 
+    def _on_sides(self, k: np.ndarray, shape) -> np.ndarray:
+        """Which keys (rows of :meth:`_key`) lie on the sides of a block of ``shape``."""
+        h, w = shape
+        u = self._unit
+        return (k[:, 0] == 0) | (k[:, 0] == h * u) | (k[:, 1] == 0) | (k[:, 1] == w * u)
+
     def _canonical(self, dofs: np.ndarray, origin: np.ndarray) -> np.ndarray:
         k = self._key(dofs, origin)
         return np.lexsort((k[:, 2], k[:, 1], k[:, 0]))
@@ -235,9 +241,7 @@ class GridCondensation:
         allk = np.concatenate([ka, kb])
         uniq, inv = np.unique(allk, axis=0, return_inverse=True)
         inv = inv.ravel()
-        h, w = shape
-        on_side = ((uniq[:, 0] == 0) | (uniq[:, 0] == h * u)
-                   | (uniq[:, 1] == 0) | (uniq[:, 1] == w * u))
+        on_side = self._on_sides(uniq, shape)
         # the union ordered [eliminated; kept], so that the four blocks are slices
         order = np.concatenate([np.flatnonzero(~on_side), np.flatnonzero(on_side)])
         pos = np.empty(len(uniq), dtype=np.int64)
@@ -290,15 +294,13 @@ class GridCondensation:
         key = ("mirror", a.dofs.shape[1], axis, shape, then)
         if key in self._maps:
             return self._maps[key]
-        u = self._unit
         perm, sign = self._mirror[axis]
         d = a.dofs[0]
         iface = perm[d] == d  # a's dofs on the mirror line (self-images)
         sig = sign[d]
         union = np.concatenate([d, perm[d[~iface]]])
         k = self._key(union, self._ij[d].min(axis=0))
-        h, w = shape
-        outer = ((k[:, 0] == 0) | (k[:, 0] == h * u) | (k[:, 1] == 0) | (k[:, 1] == w * u))
+        outer = self._on_sides(k, shape)
         n_a = len(d)
         keep = np.concatenate([~iface | outer[:n_a], np.ones(len(union) - n_a, bool)])
         kept = union[keep]
@@ -376,13 +378,11 @@ class GridCondensation:
         key = ("top", dofs.tobytes(), axis, shape)
         if key in self._maps:
             return self._maps[key]
-        u = self._unit
         perm, sign = self._mirror[axis]
         iface = perm[dofs] == dofs
         sig = sign[dofs]
         k = self._key(dofs, self._ij[dofs].min(axis=0))
-        h, w = shape
-        outer = (k[:, 0] == 0) | (k[:, 0] == h * u) | (k[:, 1] == 0) | (k[:, 1] == w * u)
+        outer = self._on_sides(k, shape)
         groups = [iface & (sig < 0) & ~outer, iface & (sig > 0) & ~outer,
                   iface & (sig > 0) & outer, ~iface, iface & (sig < 0) & outer]
         order = np.concatenate([np.flatnonzero(g) for g in groups])
