@@ -333,7 +333,9 @@ def cmd_optimize(args) -> int:
                    f"({opt.polarization}, W = {opt.W}, "
                    f"{opt.N}x{opt.N} for {opt.generations} generations"
                    + (f", then {2 * opt.N}x{2 * opt.N} for {opt.refine_generations}"
-                      if opt.refine_generations else "") + f") on {comm.size} rank(s)")
+                      if opt.refine_generations else "") + f") on {comm.size} rank(s)"
+                   + (f"; Q-aware: T >= 1/2 asked at W (1 -+ 1/(2 x {opt.q_min:g}))"
+                      if opt.q_min else ""))
     say = lambda msg: _say(comm, "  " + msg)  # noqa: E731
     if opt.method == "adjoint":
         from pncdolfinx.optimize.adjoint import run_adjoint
@@ -351,7 +353,8 @@ def cmd_optimize(args) -> int:
         np.savez_compressed(out / "best_design.npz", design=result.best_design,
                             fitness=result.best_fitness)
         viz.plot_design(result.best_design, out / "best_design.png",
-                        title=f"best design, E/E_ref = {result.best_fitness:.4g}")
+                        title=f"best design, {'fitness' if opt.q_min else 'E/E_ref'} = "
+                              f"{result.best_fitness:.4g}")
         if opt.method == "adjoint":
             viz.plot_adjoint_history(result.history, out / "history.png")
         else:

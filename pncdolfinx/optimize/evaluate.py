@@ -23,8 +23,8 @@ from pncdolfinx.optimize.checkpoint import design_key
 from pncdolfinx.optimize.filters import abuttal_filter, min_width_pixels, min_width_violation
 from pncdolfinx.params import Cavity, DeviceConfig, ParameterError, omega_hat_from_W
 
-__all__ = ["INFEASIBLE_BASE", "Evaluation", "Evaluator", "FullEvaluator", "objective_port",
-           "with_design"]
+__all__ = ["INFEASIBLE_BASE", "Evaluation", "Evaluator", "FullEvaluator", "SidebandEvaluator",
+           "objective_port", "sideband_frequencies", "with_design"]
 
 
 def with_design(cfg: DeviceConfig, design) -> DeviceConfig:
@@ -50,6 +50,7 @@ class Evaluation:
     key: str = ""
     seconds: dict = field(default_factory=dict)
     error: str = ""
+    sidebands: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         """JSON-ready dict."""
@@ -183,3 +184,69 @@ class FullEvaluator(Evaluator):
         t3 = time.perf_counter()
         return Evaluation(self.fitness(E), True, E=E, key=key,
                           seconds={"mesh": t1 - t0, "assemble": t2 - t1, "solve": t3 - t2})
+
+
+def sideband_frequencies(W: float, q_min: float) -> tuple[float, float]:
+    """W (1 -+ 1/(2 Q_min)): a Lorentzian dip centred on W with Q = Q_min is half deep there."""
+    half = 0.5 / q_min
+    return W * (1 - half), W * (1 + half)
+
+
+class SidebandEvaluator:
+    """A Q-aware drop objective: T at the target plus T's shortfall below 1/2 beside it.
+
+    E(W) alone rewards a broad notch on the target as much as a narrow one. This objective
+    also asks the transmission to recover to T >= 1/2 at the two side frequencies
+    W (1 -+ 1/(2 Q_min)), which a Lorentzian dip on the target does exactly when its Q is at
+    least Q_min:
+
+        fitness = T(W) + mean over the sides of max(0, 1/2 - T(W_side)),
+
+    so 0 is a full drop with Q >= Q_min, and the penalty lies in [0, 1/2]. The sides are
+    solved only for candidates that already drop (T(W) < 1/2); the others get the largest
+    penalty, 1/2. That keeps the order (those score at least 1, a candidate whose sides
+    were solved less than 1) and most candidates cost one solve, not three.
+
+    Args:
+        main: the evaluator at the target W (its goal must be ``"drop"``).
+        sides: the evaluators at the two side frequencies (same device and discretisation).
+        q_min: the Q the sidebands ask for.
+    """
+
+    gate = 0.5
+
+    def __init__(self, main: Evaluator, sides, *, q_min: float):
+        if main.goal != "drop":
+            raise ParameterError("Optimization.q_min applies to drop filters (goal = 'drop')")
+        self.main, self.sides, self.q_min = main, list(sides), float(q_min)
+        self.cache: dict[str, Evaluation] = {}
+
+    def __getattr__(self, name):  # everything else (models, fields, E_ref) is the target's
+        if name in ("main", "sides"):
+            raise AttributeError(name)
+        return getattr(self.main, name)
+
+    def prepare(self, design) -> tuple[np.ndarray, str, int]:
+        """As the target evaluator's (the same filter and minimum-width check)."""
+        return self.main.prepare(design)
+
+    def evaluate(self, design) -> Evaluation:
+        """T(W) plus the sideband penalty; infeasible designs as the target evaluator's."""
+        ev = self.main.evaluate(design)
+        if ev.key in self.cache:
+            return self.cache[ev.key]
+        if not ev.feasible:
+            out = ev
+        else:
+            seconds = dict(ev.seconds)
+            if ev.fitness < self.gate:
+                side = [s.evaluate(design) for s in self.sides]
+                T = [s.fitness for s in side]
+                seconds["sidebands"] = sum(s.seconds.get("solve", 0.0) for s in side)
+                penalty = float(np.mean([max(0.0, 0.5 - t) for t in T]))
+            else:
+                T, penalty = [], 0.5
+            out = Evaluation(ev.fitness + penalty, True, E=ev.E, key=ev.key, seconds=seconds,
+                             sidebands=T)
+        self.cache[ev.key] = out
+        return out

@@ -61,6 +61,10 @@ class Optimization:
             port, e.g. ``out`` of the drop filter, ``drop`` of the raising filter).
         goal: ``"drop"`` (minimize E/E_ref, a drop filter) or ``"raise"`` (maximize it:
             the fitness is 1 - E/E_ref, a raising filter).
+        q_min: 0 (default) for the paper's objective E/E_ref alone. A positive value makes
+            the drop objective Q-aware: the transmission must also recover to 1/2 at
+            W (1 -+ 1/(2 q_min)), which a dip on the target does when its Q >= q_min
+            (:class:`~pncdolfinx.optimize.evaluate.SidebandEvaluator`; GA only).
         method: ``"ga"`` (default) or ``"adjoint"``: the density optimizer with MMA
             (:mod:`pncdolfinx.optimize.adjoint`) on the pixel evaluator, N x N variables
             on the grid of the ``grid()`` (2N when ``refine_generations`` > 0).
@@ -91,6 +95,7 @@ class Optimization:
     ranks_per_group: int = 1
     port: str = ""
     goal: str = "drop"
+    q_min: float = 0.0
     method: str = "ga"
     iterations: int = 400
     beta_max: float = 256.0
@@ -135,6 +140,12 @@ class Optimization:
                "choose 'drop' (minimize E/E_ref) or 'raise' (maximize it)")
         _check("Optimization", "method", self.method, self.method in ("ga", "adjoint"),
                "choose 'ga' or 'adjoint'")
+        _check("Optimization", "q_min", self.q_min, _finite(self.q_min)
+               and (self.q_min == 0 or 10 <= self.q_min <= 1e9),
+               "0 (the paper's objective) or a quality factor in [10, 1e9]")
+        _check("Optimization", "q_min", self.q_min, not self.q_min
+               or (self.goal == "drop" and self.method == "ga"),
+               "the sideband objective is for drop filters optimized by the GA")
         check_count("Optimization", "iterations", self.iterations, minimum=1)
         _check("Optimization", "beta_max", self.beta_max, _finite(self.beta_max)
                and 1 <= self.beta_max <= 1024, "must lie in [1, 1024]")
@@ -209,6 +220,8 @@ def run_key(cfg, opt: Optimization) -> str:
     blank = dataclasses.replace(cfg, cavity=dataclasses.replace(cfg.cavity, design=None))
     # what only extends a run may change on --resume: more generations, more iterations
     settings = {k: v for k, v in asdict(opt).items() if k not in _EXTENDS}
+    if not opt.q_min:  # runs from before the option keep their key
+        del settings["q_min"]
     settings["grid"] = opt.grid()  # the pixel grid does depend on whether a stage 2 follows
     blob = json.dumps({"cfg": {k: str(v) for k, v in dataclasses.asdict(blank).items()},
                        "opt": settings}, sort_keys=True, default=str)
@@ -230,9 +243,17 @@ def make_evaluator(cfg, opt: Optimization, comm, N: int, *, cache=None):
     c = dataclasses.replace(cfg, cavity=dataclasses.replace(cfg.cavity, N=N, design=None))
     kw = dict(comm=comm, cache=cache, e_star=opt.e_star, port=opt.port, goal=opt.goal)
     if opt.evaluator == "pixel":
-        return PixelEvaluator(c, opt.polarization, opt.W, grid=opt.grid(), **kw)
-    cls = CondensedEvaluator if opt.evaluator == "condensed" else FullEvaluator
-    return cls(c, opt.polarization, opt.W, **kw)
+        kw["grid"] = opt.grid()
+        cls = PixelEvaluator
+    else:
+        cls = CondensedEvaluator if opt.evaluator == "condensed" else FullEvaluator
+    main = cls(c, opt.polarization, opt.W, **kw)
+    if not opt.q_min:
+        return main
+    from pncdolfinx.optimize.evaluate import SidebandEvaluator, sideband_frequencies
+
+    sides = [cls(c, opt.polarization, W, **kw) for W in sideband_frequencies(opt.W, opt.q_min)]
+    return SidebandEvaluator(main, sides, q_min=opt.q_min)
 
 
 def evaluator_factory(cache=None):

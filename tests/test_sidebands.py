@@ -1,0 +1,108 @@
+"""The Q-aware drop objective: T at the target plus T's shortfall below 1/2 at its sides."""
+
+import tomllib
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from conftest import small_optimize_toml
+
+from pncdolfinx.optimize.evaluate import (
+    Evaluation,
+    SidebandEvaluator,
+    sideband_frequencies,
+)
+from pncdolfinx.optimize.run import Optimization, run_key
+from pncdolfinx.params import ParameterError
+
+
+class _Lorentzian:
+    """A stand-in evaluator: the transmission of a full Lorentzian dip at W0 with Q."""
+
+    goal = "drop"
+
+    def __init__(self, W, W0=0.6, Q=1e4, feasible=True):
+        self.W, self.W0, self.Q, self.feasible = W, W0, Q, feasible
+        self.calls = 0
+
+    def prepare(self, design):
+        return design, "key", 0
+
+    def evaluate(self, design):
+        self.calls += 1
+        x2 = (2 * self.Q * (self.W - self.W0) / self.W0) ** 2
+        return Evaluation(x2 / (1 + x2), self.feasible, key="key")
+
+
+def _sideband(q_min, **kw):
+    main = _Lorentzian(0.6, **kw)
+    sides = [_Lorentzian(W, **kw) for W in sideband_frequencies(0.6, q_min)]
+    return SidebandEvaluator(main, sides, q_min=q_min), main, sides
+
+
+def test_a_dip_of_q_min_is_half_deep_at_the_sides():
+    ev, _, _ = _sideband(1e4, Q=1e4)
+    e = ev.evaluate(None)
+    assert e.sidebands == pytest.approx([0.5, 0.5], abs=1e-4)
+    assert e.fitness == pytest.approx(0.0, abs=1e-4)
+    sharper, broader = _sideband(1e4, Q=2e4)[0], _sideband(1e4, Q=5e3)[0]
+    assert sharper.evaluate(None).fitness == pytest.approx(0.0, abs=1e-12)  # no penalty
+    assert broader.evaluate(None).fitness == pytest.approx(0.5 - 0.2, abs=1e-3)  # x = 1/2
+
+
+def test_candidates_that_do_not_drop_skip_the_sides_and_rank_below():
+    off, _, sides = _sideband(1e4, W0=0.6006)  # dip 1e-3 away: T(W) ~ 1
+    e = off.evaluate(None)
+    assert e.sidebands == [] and all(s.calls == 0 for s in sides)
+    assert e.fitness >= 1.0  # worse than any candidate whose sides were solved (< 1)
+    assert off.evaluate(None) is e  # cached
+    infeasible, _, sides = _sideband(1e4, feasible=False)
+    assert not infeasible.evaluate(None).feasible and all(s.calls == 0 for s in sides)
+
+
+def test_q_min_is_checked_and_keeps_old_run_keys():
+    with pytest.raises(ParameterError, match="Optimization.q_min"):
+        Optimization(q_min=5.0)
+    with pytest.raises(ParameterError, match="Optimization.q_min"):
+        Optimization(q_min=1e4, goal="raise")
+    with pytest.raises(ParameterError, match="Optimization.q_min"):
+        Optimization(q_min=1e4, method="adjoint")
+    from pncdolfinx.config import config_from_dict
+
+    cfg = config_from_dict({}, source="default")
+    assert run_key(cfg, Optimization()) == run_key(cfg, Optimization(q_min=0.0))
+    assert run_key(cfg, Optimization()) != run_key(cfg, Optimization(q_min=1e4))
+
+
+@pytest.mark.slow
+def test_the_mean_of_the_sides_follows_the_lorentzian_of_the_cavity_mode(tmp_path):
+    """The filled cell of the small device: its complex eigenfrequency predicts the sides.
+
+    The dip is not full (T0 = 0.14) and is asymmetric (Fano), but the mean of T at the two
+    sides is T0 + (1 - T0) x^2 / (1 + x^2) with x = Q / q_min, the Lorentzian of the mode's
+    own Q, to about 1%: the asymmetry cancels to first order in the mean.
+    """
+    from pncdolfinx.config import config_from_dict
+    from pncdolfinx.optimize.pixels import PixelEvaluator
+    from pncdolfinx.params import Cavity
+
+    d = tomllib.loads(small_optimize_toml(6, ""))
+    d.pop("optimize")
+    cfg = replace(config_from_dict(d, source="small"), cavity=Cavity(N=6, H=1))
+    solid = np.ones((6, 6), dtype=np.int8)
+    probe = PixelEvaluator(cfg, "sh", 0.596, grid=6, cache=tmp_path)
+    mode = probe.glued_device(solid).modes(0.596, nev=2)[0]
+    assert mode.fraction > 0.3 and 300 < mode.Q < 3000
+    W0, Q = mode.W.real, mode.Q
+    main = PixelEvaluator(cfg, "sh", W0, grid=6, cache=tmp_path)
+    T0 = main.evaluate(solid).fitness
+    assert T0 < 0.5
+    penalties = []
+    for f in (0.5, 2.0):
+        sides = [PixelEvaluator(cfg, "sh", W, grid=6, cache=tmp_path)
+                 for W in sideband_frequencies(W0, f * Q)]
+        e = SidebandEvaluator(main, sides, q_min=f * Q).evaluate(solid)
+        x2 = 1 / f**2
+        assert np.mean(e.sidebands) == pytest.approx(T0 + (1 - T0) * x2 / (1 + x2), abs=0.02)
+        penalties.append(e.fitness - T0)
+    assert penalties[0] == pytest.approx(0.0, abs=1e-12) and penalties[1] > 0.1
