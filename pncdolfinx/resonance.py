@@ -152,8 +152,9 @@ def save_field(u, layout, folder: str | Path, stem: str, *, comm, title: str = "
     exterior and cavity pieces of a glued field,
     :class:`pncdolfinx.optimize.condensed.GluedDevice`): each grid point takes the value of
     the first piece that holds it, and every piece gets its own XDMF file (``<stem>.xdmf``,
-    ``<stem>_1.xdmf``, ...). Serial runs also render the (first) field on its
-    finite-element mesh with pyvista (``<stem>_fe.png``).
+    ``<stem>_1.xdmf``, ...). Serial runs also render the field (all its pieces) on its
+    finite-element meshes with pyvista (``<stem>_fe.png``), cropped to the device inside
+    its PML. Both pictures use a log scale of |u|.
     """
     import dolfinx.io
 
@@ -184,7 +185,8 @@ def save_field(u, layout, folder: str | Path, stem: str, *, comm, title: str = "
             f.write_function(piece)
     from pncdolfinx.viz import render_field_pyvista
 
-    render_field_pyvista(pieces[0], folder / f"{stem}_fe.png")  # serial: the FE field itself
+    # serial: the FE field itself, every piece, cropped to the device without its absorbers
+    render_field_pyvista(pieces, folder / f"{stem}_fe.png", box=layout.interior.as_tuple())
     return folder / f"{stem}.png"
 
 

@@ -13,6 +13,7 @@ from pncdolfinx.geometry.layouts import Layout
 
 __all__ = [
     "field_magnitude",
+    "field_norm",
     "plot_adjoint_history",
     "plot_bands",
     "plot_design",
@@ -359,8 +360,33 @@ def field_magnitude(u: np.ndarray) -> np.ndarray:
     return np.sqrt(np.sum(np.abs(u) ** 2, axis=-1))
 
 
+FIELD_SCALES = ("log", "clip", "linear")
+
+
+def field_norm(mag: np.ndarray, scale: str = "log", decades: float = 3.0):
+    """Colour normalization of |u|: ``log``, ``clip`` or ``linear``.
+
+    ``log`` spans ``decades`` below the maximum; ``clip`` is linear up to the 95th
+    percentile of the nonzero values (brighter values saturate); ``linear`` runs from 0 to
+    the maximum. A resonant cavity is 10-1000x brighter than the guide that feeds it: on a
+    linear scale the guide is black. The log scale shows both.
+    """
+    import matplotlib.colors as mcolors
+
+    if scale not in FIELD_SCALES:
+        raise ValueError(f"scale = {scale!r}: choose from {', '.join(FIELD_SCALES)}")
+    good = mag[np.isfinite(mag) & (mag > 0)]
+    vmax = float(good.max()) if good.size else 1.0
+    if scale == "log":
+        return mcolors.LogNorm(vmin=vmax * 10.0**-decades, vmax=vmax, clip=True)
+    if scale == "clip":
+        return mcolors.Normalize(vmin=0.0, vmax=float(np.percentile(good, 95)) if good.size
+                                 else 1.0, clip=True)
+    return mcolors.Normalize(vmin=0.0, vmax=vmax)
+
+
 def plot_field(data: dict, out: str | Path, *, title: str = "", zoom=None,
-               outlines=()) -> Path:
+               outlines=(), scale: str = "log") -> Path:
     """Amplitude picture of a field sampled on a grid (holes and vacuum white).
 
     Args:
@@ -369,6 +395,8 @@ def plot_field(data: dict, out: str | Path, *, title: str = "", zoom=None,
         title: figure title.
         zoom: optional (x0, y0, x1, y1) of a second panel (e.g. the cavity).
         outlines: rectangles (x0, y0, x1, y1) drawn on top (cavity cell, PML boundary).
+        scale: colour scale of |u| (:func:`field_norm`): ``"log"`` (default: three decades,
+            so the guide shows beside a bright cavity), ``"clip"`` or ``"linear"``.
     """
     plt = _pyplot()
     import matplotlib.patches as mpatches
@@ -381,14 +409,15 @@ def plot_field(data: dict, out: str | Path, *, title: str = "", zoom=None,
                              figsize=(5.5 * min(aspect, 2.5) + (5 if zoom else 0), 5.2),
                              gridspec_kw={"width_ratios": [min(aspect, 2.5)]
                                           + ([1.0] if zoom else [])})
-    vmax = np.nanmax(mag) if np.isfinite(mag).any() else 1.0
+    norm = field_norm(mag, scale)
     for ax, box in zip(axes[0], panels, strict=True):
         xs, ys, m = x, y, mag
         if box is not None and "u_zoom" in data:  # a finer grid of the zoom, when saved
             xs, ys = np.asarray(data["x_zoom"]), np.asarray(data["y_zoom"])
             m = field_magnitude(np.asarray(data["u_zoom"]))
-        im = ax.imshow(m, origin="lower", extent=(xs[0], xs[-1], ys[0], ys[-1]), cmap="inferno",
-                       vmin=0, vmax=vmax, interpolation="nearest")
+        im = ax.imshow(np.ma.masked_invalid(m), origin="lower",
+                       extent=(xs[0], xs[-1], ys[0], ys[-1]), cmap="inferno", norm=norm,
+                       interpolation="nearest")
         for r in outlines:
             ax.add_patch(mpatches.Rectangle((r[0], r[1]), r[2] - r[0], r[3] - r[1],
                                             fill=False, ec="#5fd3ff", lw=0.8, ls="--"))
@@ -399,18 +428,31 @@ def plot_field(data: dict, out: str | Path, *, title: str = "", zoom=None,
         ax.set_xlabel("x / a")
         ax.set_ylabel("y / a")
         ax.set_facecolor("white")
-    fig.colorbar(im, ax=axes[0, -1], shrink=0.8, label="|u| (normalized)")
+    fig.colorbar(im, ax=axes[0, -1], shrink=0.8,
+                 label="|u| (normalized)" + ("" if scale == "linear" else f", {scale} scale"))
     return _save(fig, out, title=title)
 
 
-def render_field_pyvista(u, out: str | Path, *, title: str = "|u|") -> Path | None:
-    """Offscreen pyvista rendering of a field on its own finite-element mesh.
+def render_field_pyvista(u, out: str | Path, *, box=None, scale: str = "log",
+                         title: str = "|u|") -> Path | None:
+    """Offscreen pyvista rendering of a field on its own finite-element mesh(es).
 
     Draws |u| (SH: |u_z|; in-plane: sqrt(|u_x|^2 + |u_y|^2)) on the Lagrange cells of the
-    field's space, holes left empty. Serial only (returns None on more than one rank: the
+    field's space, holes left empty. ``u`` is a function or a tuple of functions on meshes
+    that tile the device (the exterior and cavity pieces of a glued field): all pieces are
+    drawn, on one colour scale. Serial only (returns None on more than one rank: the
     gridded ``plot_field`` picture covers the parallel case).
+
+    Args:
+        u: the field, or its pieces.
+        out: PNG path.
+        box: (x0, y0, x1, y1) to crop to (e.g. the device without its PML); default all.
+        scale: ``"log"`` (three decades below the maximum, default), ``"clip"`` or
+            ``"linear"``, as :func:`field_norm`.
+        title: the scalar bar's title.
     """
-    if u.function_space.mesh.comm.size > 1:
+    pieces = tuple(u) if isinstance(u, tuple | list) else (u,)
+    if pieces[0].function_space.mesh.comm.size > 1:
         return None
     import dolfinx.plot
     import pyvista
@@ -422,14 +464,38 @@ def render_field_pyvista(u, out: str | Path, *, title: str = "|u|") -> Path | No
     except (ImportError, AttributeError):
         pass
     pyvista.OFF_SCREEN = True
-    cells, types, x = dolfinx.plot.vtk_mesh(u.function_space)
-    grid = pyvista.UnstructuredGrid(cells, types, x)
-    vals = np.asarray(u.x.array).reshape(len(x), -1)
-    grid.point_data[title] = np.sqrt(np.sum(np.abs(vals) ** 2, axis=1))
-    plotter = pyvista.Plotter(off_screen=True, window_size=(1200, 900))
-    plotter.add_mesh(grid, scalars=title, cmap="inferno", show_edges=False)
-    plotter.view_xy()
+    grids = []
+    for piece in pieces:
+        cells, types, x = dolfinx.plot.vtk_mesh(piece.function_space)
+        grid = pyvista.UnstructuredGrid(cells, types, x)
+        vals = np.asarray(piece.x.array).reshape(len(x), -1)
+        grid.point_data[title] = np.sqrt(np.sum(np.abs(vals) ** 2, axis=1))
+        if box is not None:
+            grid = grid.clip_box((box[0], box[2], box[1], box[3], -1.0, 1.0), invert=False)
+        if grid.n_points:
+            grids.append(grid)
+    mag = np.concatenate([g.point_data[title] for g in grids])
+    norm = field_norm(mag, scale)
+    x0, x1, y0, y1 = (box[0], box[2], box[1], box[3]) if box is not None else (
+        min(g.bounds[0] for g in grids), max(g.bounds[1] for g in grids),
+        min(g.bounds[2] for g in grids), max(g.bounds[3] for g in grids))
+    width = 1200
+    height = int(width * (y1 - y0) / (x1 - x0)) + 160  # room for the scalar bar
+    plotter = pyvista.Plotter(off_screen=True, window_size=(width, height))
+    bar = {"title": title + ("" if scale == "linear" else f" ({scale} scale)"),
+           "position_x": 0.25, "position_y": 0.02, "width": 0.5, "height": 0.06}
+    for i, grid in enumerate(grids):
+        plotter.add_mesh(grid, scalars=title, cmap="inferno", show_edges=False,
+                         clim=(norm.vmin, norm.vmax), log_scale=scale == "log",
+                         show_scalar_bar=i == 0, scalar_bar_args=bar)
     plotter.set_background("white")
+    plotter.view_xy()
+    plotter.camera.parallel_projection = True
+    # the device fills the window down to the scalar bar's strip, edge to edge
+    half = 0.5 * (y1 - y0) * plotter.window_size[1] / (plotter.window_size[1] - 160)
+    plotter.camera.focal_point = ((x0 + x1) / 2, y1 - half, 0.0)
+    plotter.camera.position = ((x0 + x1) / 2, y1 - half, 10.0)
+    plotter.camera.parallel_scale = half
     out = Path(out)
     plotter.screenshot(str(out))
     plotter.close()

@@ -1,0 +1,189 @@
+"""Mesh convergence of an optimized cavity: its resonance on the optimizer's model and refined.
+
+A resonance of Q ~ 1e5 is narrower than the discretization error of its frequency, so a
+number from one mesh says little. :func:`converge` finds the cavity mode of the design on
+each model (complex eigenfrequency), sweeps T around it and the target until the dip is
+resolved, and reports W0, drop efficiency and Q on each, with the shift of W0 from the
+optimizer's model in linewidths. The models (:data:`MODELS`):
+
+- ``optimizer``: the exterior glued to the pixel (or gmsh) cavity mesh the GA scored;
+- ``remeshed``: the whole device meshed by gmsh at the configured resolution;
+- ``p3``: the same mesh with cubic elements (p-refinement);
+- ``h``: P2 on a finer mesh (h_bulk / sqrt 2, 3 elements across the ligaments, h/2 in the
+  cavity).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["MODELS", "converge", "refined"]
+
+MODELS = ("optimizer", "remeshed", "p3", "h")
+
+
+def refined(cfg, model: str):
+    """The device configuration of a remeshed model (``remeshed``, ``p3`` or ``h``)."""
+    res = cfg.resolution
+    if model == "remeshed":
+        return cfg
+    if model == "p3":
+        return replace(cfg, resolution=replace(res, degree=3))
+    if model == "h":
+        h_cav = res.cavity_size(cfg.cavity.N) / 2
+        return replace(cfg, resolution=replace(
+            res, h_bulk=res.h_bulk / math.sqrt(2),
+            ligament_elements=max(3, res.ligament_elements + 1), h_cavity=h_cav))
+    raise ValueError(f"unknown model {model!r}: choose from {', '.join(MODELS)}")
+
+
+def _cavity_mode(modes, W: float):
+    """The cavity mode nearest the target (at least 10% of its energy in the cavity)."""
+    cav = [m for m in modes if m.fraction >= 0.1]
+    if not cav:
+        return None
+    return min(cav, key=lambda m: abs(m.W.real - W))
+
+
+def _line(spec, W0: float):
+    """Index of the dip of ``spec`` nearest W0 (None without one)."""
+    dips = [i for i, r in enumerate(spec.resonances) if r.kind == "dip"]
+    if not dips:
+        return None
+    return min(dips, key=lambda i: abs(spec.resonances[i].W0 - W0))
+
+
+def _summary(spec, mode, W: float, dofs: int, seconds: float) -> dict:
+    out = {"dofs": int(dofs), "seconds": seconds, "solves": len(spec.W)}
+    if mode is not None:
+        out["mode"] = {"W0": float(mode.W.real), "Q": float(mode.Q),
+                       "fraction": float(mode.fraction)}
+    i = _line(spec, mode.W.real if mode is not None else W)
+    at = np.argmin(np.abs(spec.W - W))
+    out["T_target"] = float(spec.T[at]) if abs(spec.W[at] - W) < 1e-12 * W else None
+    if i is not None:
+        r, est = spec.resonances[i], spec.q_estimates[i]
+        out["dip"] = {"W0": r.W0, "T0": r.T0, "efficiency": r.efficiency, "Q_fwhm": r.Q,
+                      "samples_in_fwhm": r.samples_in_fwhm,
+                      "offset_linewidths": (r.W0 - W) / (r.W0 / r.Q) if r.Q > 0 else None}
+        for k in ("eigen", "rational", "fano"):
+            if "Q" in est.get(k, {}):
+                out["dip"][f"Q_{k}"] = float(est[k]["Q"])
+        if "q" in est.get("fano", {}):
+            out["dip"]["fano_q"] = float(est["fano"]["q"])
+        out["dip"]["flagged"] = bool(est.get("flagged", False))
+    return out
+
+
+def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progress=None,
+             n_points: int = 11, max_solves: int = 40) -> dict:
+    """The optimized design's resonance on each model; ``converge.json`` in ``outdir``.
+
+    Args:
+        cfg: the device configuration the optimization ran on.
+        opt: its :class:`~pncdolfinx.optimize.run.Optimization`.
+        design: the optimized 0/1 design.
+        comm: world communicator (the optimizer's model is solved on rank 0, the remeshed
+            ones on all ranks).
+        outdir: folder; each model sweeps in ``outdir/<model>/`` (resumable).
+        models: which of :data:`MODELS`.
+        cache: mesh cache folder.
+        progress: callback ``progress(message)`` (rank 0).
+        n_points: points of each sweep's initial uniform pass.
+        max_solves: the solve budget of each sweep.
+
+    Returns:
+        ``{model: summary}`` (rank 0; the other ranks get the same), each with the mode,
+        the dip (W0, efficiency, Q estimates, offset from the target in linewidths), T at the
+        target, dofs, solves and seconds.
+    """
+    from mpi4py import MPI
+
+    from pncdolfinx.optimize.evaluate import with_design
+    from pncdolfinx.parallel import idle_barrier
+    from pncdolfinx.spectrum import DeviceModel
+
+    def say(msg: str) -> None:
+        if progress is not None and comm.rank == 0:
+            progress(msg)
+
+    out = Path(outdir)
+    path = out / "converge.json"
+    done = {}
+    if comm.rank == 0 and path.exists():
+        done = json.loads(path.read_text())
+    done = comm.bcast(done, root=0)
+    for name in models:
+        if name in done:
+            say(f"{name}: done before (converge.json)")
+            continue
+        folder = out / name
+        if comm.rank == 0:
+            folder.mkdir(parents=True, exist_ok=True)
+        comm.barrier()
+        t0 = time.perf_counter()
+        summary = None
+        if name == "optimizer":
+            if comm.rank == 0:
+                from pncdolfinx.optimize.run import make_evaluator
+
+                ev = make_evaluator(cfg, opt, MPI.COMM_SELF, design.shape[0], cache=cache)
+                model = ev.glued_device(design)
+                summary = _sweep(model, with_design(cfg, design), opt, folder, say,
+                                 n_points, max_solves, t0)
+            idle_barrier(comm)
+            summary = comm.bcast(summary, root=0)
+        else:
+            c = refined(with_design(cfg, design), name)
+            model = DeviceModel(c, opt.polarization, comm=comm, cache=cache)
+            summary = _sweep(model, c, opt, folder, say, n_points, max_solves, t0)
+        done[name] = summary
+        base = done.get("optimizer", {}).get("dip")
+        for s in done.values():
+            if base and "dip" in s:
+                s["shift_linewidths"] = (s["dip"]["W0"] - base["W0"]) / (base["W0"]
+                                                                         / base["Q_fwhm"])
+        if comm.rank == 0:
+            tmp = path.with_suffix(".tmp")
+            tmp.write_text(json.dumps(done, indent=1))
+            tmp.replace(path)
+        d = summary.get("dip")
+        say(f"{name} ({summary['dofs']} dofs, {summary['solves']} solves, "
+            f"{summary['seconds']:.0f} s): "
+            + (f"dip W0 = {d['W0']:.7f}, drop {100 * d['efficiency']:.2f}%, "
+               f"Q (FWHM) {d['Q_fwhm']:.4g}" if d else "no dip found"))
+    return done
+
+
+def _sweep(model, cfg, opt, folder, say, n_points, max_solves, t0) -> dict:
+    """Mode, then a sweep around it and the target: the summary of one model."""
+    from pncdolfinx.params import Sweep
+    from pncdolfinx.spectrum import compute_spectrum
+    from pncdolfinx.viz import plot_spectrum
+
+    W = opt.W
+    modes = model.modes(W, nev=4)
+    mode = _cavity_mode(modes, W)
+    if mode is not None:
+        W0, gamma = mode.W.real, mode.W.real / mode.Q
+        lo, hi = min(W, W0) - 6 * gamma, max(W, W0) + 6 * gamma
+        extra = [W, W0, W0 - gamma / 2, W0 + gamma / 2]
+    else:
+        lo, hi, extra = W * (1 - 3e-4), W * (1 + 3e-4), [W]
+    say(f"sweeping {lo:.7f} .. {hi:.7f} ({model.dofs} dofs)"
+        + (f": cavity mode at {mode.W.real:.7f}, Q {mode.Q:.4g}" if mode else ": no mode"))
+    sweep = Sweep(polarization=opt.polarization, W_min=lo, W_max=hi, n_points=n_points,
+                  max_solves=max_solves)
+    spec = compute_spectrum(cfg, sweep, comm=model.comm, model=model, outdir=folder,
+                            progress=say, extra_W=extra)
+    if model.comm.rank == 0:
+        spec.save(folder / "spectrum.json")
+        plot_spectrum(spec.to_dict(), folder / "spectrum.png",
+                      title=f"{folder.name}: {model.dofs} dofs")
+    return _summary(spec, mode, W, model.dofs, time.perf_counter() - t0)

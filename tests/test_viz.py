@@ -1,0 +1,50 @@
+"""Field pictures: a cavity 100x brighter than its guide shows both; glued pieces all drawn."""
+
+import numpy as np
+import pytest
+
+
+def test_log_scale_keeps_a_dim_guide_visible():
+    from pncdolfinx.viz import field_norm
+
+    mag = np.array([1.0, 0.01, 0.0, np.nan])  # cavity, guide, hole, outside
+    log, lin = field_norm(mag, "log"), field_norm(mag, "linear")
+    assert log(0.01) == pytest.approx(1 / 3)  # three decades: the guide a third up
+    assert lin(0.01) == pytest.approx(0.01)  # linear: black
+    clip = field_norm(np.r_[np.full(99, 0.01), 1.0], "clip")
+    assert clip.vmax == pytest.approx(0.01)  # the bright 1% saturates
+    with pytest.raises(ValueError, match="choose from log, clip, linear"):
+        field_norm(mag, "sqrt")
+
+
+def test_every_piece_of_a_glued_field_is_rendered_and_cropped(tmp_path):
+    """Two meshes tiling [0, 2] x [0, 1] (an exterior and a cavity piece), |u| = 1e-2 and 1.
+
+    The rendering must show both halves in colour (neither white nor the log scale's
+    black), and cropping to [0, 2] x [0, 1] leaves no empty margin above or below.
+    """
+    import dolfinx.fem
+    import dolfinx.mesh
+    from mpi4py import MPI
+    from PIL import Image
+
+    from pncdolfinx.viz import render_field_pyvista
+
+    if MPI.COMM_WORLD.size > 1:
+        pytest.skip("serial rendering")
+    pieces = []
+    for x0, value in ((0.0, 0.01), (1.0, 1.0)):
+        m = dolfinx.mesh.create_rectangle(MPI.COMM_SELF, [[x0, 0.0], [x0 + 1.0, 1.0]], [8, 8])
+        f = dolfinx.fem.Function(dolfinx.fem.functionspace(m, ("Lagrange", 2)))
+        f.x.array[:] = value
+        pieces.append(f)
+    out = render_field_pyvista(tuple(pieces), tmp_path / "f.png", box=(0.0, 0.0, 2.0, 1.0))
+    img = np.asarray(Image.open(out).convert("RGB"), dtype=float)
+    h, w, _ = img.shape
+    row = img[int(0.4 * h)]  # a row through both pieces, above the scalar bar
+    left, right = row[int(0.25 * w)], row[int(0.75 * w)]
+    assert all(np.ptp(px) > 30 or px.max() < 250 for px in (left, right))  # not white
+    assert left.sum() > 60 and right.sum() > 300  # the dim piece is not black on log scale
+    assert np.abs(left - right).sum() > 100  # and the two differ
+    column = img[:, int(0.5 * w)].sum(axis=1)
+    assert (column[: int(0.1 * h)] < 740).mean() > 0.9  # field up to the top edge
