@@ -271,7 +271,7 @@ def plot_bands(data: dict, out: str | Path, *, title: str = "") -> Path:
                     mew=1.5)
         ax.set_xlim(0, 1)
         ax.set_xlabel("k_x a / π")
-        ax.set_title("W1 waveguide: projected bands (grey), guided modes")
+        ax.set_title("W1 waveguide: guided modes\n(projected bulk bands grey)", fontsize=10)
         ax.legend(fontsize=7, loc="lower right")
     return _save(fig, out, title=title)
 

@@ -106,3 +106,44 @@ def test_the_mean_of_the_sides_follows_the_lorentzian_of_the_cavity_mode(tmp_pat
         assert np.mean(e.sidebands) == pytest.approx(T0 + (1 - T0) * x2 / (1 + x2), abs=0.02)
         penalties.append(e.fitness - T0)
     assert penalties[0] == pytest.approx(0.0, abs=1e-12) and penalties[1] > 0.1
+
+
+@pytest.mark.slow
+def test_convergence_of_a_design_over_models(tmp_path):
+    """converge(): the filled cell of the small device on three models, then resumed.
+
+    Each model's dip is its own cavity mode (the sweep's FWHM Q within 10% of the
+    eigenvalue's), the refined models have more dofs and shift W0 by less than the
+    discretization error of this coarse mesh (2e-3 relative), and a rerun solves nothing.
+    """
+    import json
+
+    from mpi4py import MPI
+
+    from pncdolfinx.config import config_from_dict
+    from pncdolfinx.optimize.convergence import converge
+
+    d = tomllib.loads(small_optimize_toml(6, ""))
+    d.pop("optimize")
+    cfg = config_from_dict(d, source="small")
+    opt = Optimization(W=0.596, N=6, refine_generations=0)
+    solid = np.ones((6, 6), dtype=np.int8)
+    said = []
+    out = converge(cfg, opt, solid, comm=MPI.COMM_WORLD, outdir=tmp_path,
+                   models=("optimizer", "remeshed", "p3"), cache=tmp_path / "c",
+                   progress=said.append, max_solves=24)
+    assert list(out) == ["optimizer", "remeshed", "p3"]
+    for s in out.values():
+        dip, mode = s["dip"], s["mode"]
+        assert dip["W0"] == pytest.approx(mode["W0"], rel=5 / mode["Q"])
+        assert dip["Q_fwhm"] == pytest.approx(mode["Q"], rel=0.1)
+        assert abs(dip["W0"] / out["optimizer"]["dip"]["W0"] - 1) < 2e-3
+    assert out["optimizer"]["shift_linewidths"] == 0.0
+    assert out["p3"]["dofs"] > out["remeshed"]["dofs"]
+    assert (tmp_path / "field.png").exists() and (tmp_path / "field_fe.png").exists()
+    assert json.loads((tmp_path / "converge.json").read_text()) == out
+    said.clear()
+    again = converge(cfg, opt, solid, comm=MPI.COMM_WORLD, outdir=tmp_path,
+                     models=("optimizer", "remeshed", "p3"), cache=tmp_path / "c",
+                     progress=said.append)
+    assert again == out and all("done before" in m for m in said)

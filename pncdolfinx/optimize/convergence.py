@@ -4,7 +4,8 @@ A resonance of Q ~ 1e5 is narrower than the discretization error of its frequenc
 number from one mesh says little. :func:`converge` finds the cavity mode of the design on
 each model (complex eigenfrequency), sweeps T around it and the target until the dip is
 resolved, and reports W0, drop efficiency and Q on each, with the shift of W0 from the
-optimizer's model in linewidths. The models (:data:`MODELS`):
+optimizer's model in linewidths; the field at the optimizer's model's dip goes to
+``field.*``. The models (:data:`MODELS`):
 
 - ``optimizer``: the exterior glued to the pixel (or gmsh) cavity mesh the GA scored;
 - ``remeshed``: the whole device meshed by gmsh at the configured resolution;
@@ -65,6 +66,8 @@ def _summary(spec, mode, W: float, dofs: int, seconds: float) -> dict:
         out["mode"] = {"W0": float(mode.W.real), "Q": float(mode.Q),
                        "fraction": float(mode.fraction)}
     i = _line(spec, mode.W.real if mode is not None else W)
+    k = int(np.argmin(spec.T))  # a solved sample, for checks that re-solve one frequency
+    out["check"] = {"W": float(spec.W[k]), "T": float(spec.T[k])}
     at = np.argmin(np.abs(spec.W - W))
     out["T_target"] = float(spec.T[at]) if abs(spec.W[at] - W) < 1e-12 * W else None
     if i is not None:
@@ -137,6 +140,7 @@ def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progr
                 model = ev.glued_device(design)
                 summary = _sweep(model, with_design(cfg, design), opt, folder, say,
                                  n_points, max_solves, t0)
+                _field(model, ev.ext.dm.layout, summary, opt, out)
             idle_barrier(comm)
             summary = comm.bcast(summary, root=0)
         else:
@@ -159,6 +163,18 @@ def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progr
             + (f"dip W0 = {d['W0']:.7f}, drop {100 * d['efficiency']:.2f}%, "
                f"Q (FWHM) {d['Q_fwhm']:.4g}" if d else "no dip found"))
     return done
+
+
+def _field(glued, layout, summary: dict, opt, out: Path) -> None:
+    """``field.*`` of the optimizer's model at its dip (at the target without one)."""
+    from mpi4py import MPI
+
+    from pncdolfinx.resonance import save_field
+
+    W = summary["dip"]["W0"] if "dip" in summary else opt.W
+    glued.evaluate(W)
+    save_field(glued.last_field, layout, out, "field", comm=MPI.COMM_SELF,
+               title=f"{opt.polarization} |u| at W = {W:.7f} (optimizer's model)")
 
 
 def _sweep(model, cfg, opt, folder, say, n_points, max_solves, t0) -> dict:

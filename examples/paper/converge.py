@@ -1,0 +1,65 @@
+"""Mesh convergence of an optimized filter: its resonance on the optimizer's model and refined.
+
+For the design in RESULTS/best_design.npz (a ``pnc optimize CONFIG -o RESULTS`` run):
+the cavity mode and a resolved sweep of T on the optimizer's own model, on the remeshed
+device (P2), with cubic elements (P3) and on a finer P2 mesh. Writes
+RESULTS/converge/converge.json (one summary per model, shift of W0 in linewidths),
+a spectrum per model and the field at the optimizer's model's dip. Resumable: a model
+already in converge.json is skipped, and each sweep keeps its solved points.
+
+    mpiexec -n 2 .venv/bin/python examples/paper/converge.py CONFIG RESULTS [--models ...]
+
+About 20-40 min on 2 cores for an SH filter of the paper's device (four models; the P3 and
+finer models have 2-2.3x the dofs).
+"""
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from pncdolfinx import _stack  # noqa: F401  (the FEniCSx stack's import order)
+
+
+def main(argv=None) -> int:
+    """Run the models that are not in converge.json yet; print the headline check."""
+    import numpy as np
+    from mpi4py import MPI
+
+    from pncdolfinx.config import load_config, load_study
+    from pncdolfinx.optimize.convergence import MODELS, converge
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("config")
+    p.add_argument("results")
+    p.add_argument("--models", default=",".join(MODELS),
+                   help=f"comma-separated, from {', '.join(MODELS)}")
+    p.add_argument("--max-solves", type=int, default=40)
+    p.add_argument("--cache", default=None, help="mesh cache (default: $PNC_MESH_CACHE)")
+    args = p.parse_args(argv)
+    comm = MPI.COMM_WORLD
+    cfg = load_config(args.config)
+    opt = load_study(args.config, "optimize")
+    design = np.load(Path(args.results) / "best_design.npz")["design"]
+    models = [m for m in args.models.split(",") if m]
+    bad = [m for m in models if m not in MODELS]
+    if bad:
+        p.error(f"unknown model(s) {', '.join(bad)}: choose from {', '.join(MODELS)}")
+    cache = args.cache or os.environ.get("PNC_MESH_CACHE")
+
+    def say(msg):
+        print(msg, flush=True)
+
+    done = converge(cfg, opt, design, comm=comm, outdir=Path(args.results) / "converge",
+                    models=models, cache=cache, progress=say, max_solves=args.max_solves)
+    if comm.rank == 0:
+        base = done.get("optimizer", {}).get("dip")
+        if base:  # the headline check: the optimizer's dip is on its target
+            off = base["offset_linewidths"]
+            print(f"optimizer's model: dip {abs(off):.2f} linewidths from the target"
+                  + ("" if abs(off) <= 1 else " (more than one)"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,67 @@
+"""docs/reproduction.md cannot drift from the code: every committed design is solved again.
+
+For each optimized filter in ``docs/figures/paper/numbers.json`` (written by
+``examples/paper/collect.py``), the remeshed device with the committed design is solved at
+the documented sample frequency, and T must equal the documented T to 1e-4.
+"""
+
+import json
+
+import numpy as np
+import pytest
+from conftest import ROOT
+
+NUMBERS = ROOT / "docs" / "figures" / "paper" / "numbers.json"
+CONFIGS = ROOT / "examples" / "paper"
+
+
+def _documented():
+    if not NUMBERS.exists():
+        return []
+    numbers = json.loads(NUMBERS.read_text())
+    return [(fig, entry) for fig, entry in sorted(numbers.items())
+            if "remeshed" in entry.get("models", {})]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fig, entry", _documented(), ids=lambda v: v if isinstance(v, str)
+                         else "")
+def test_documented_design_reproduces_its_transmission(fig, entry, mesh_cache):
+    from mpi4py import MPI
+
+    from pncdolfinx.config import load_config, load_study
+    from pncdolfinx.optimize.evaluate import with_design
+    from pncdolfinx.spectrum import DeviceModel
+
+    config = next(CONFIGS.glob(f"{fig}_*.toml"))
+    cfg, opt = load_config(config), load_study(config, "optimize")
+    design = np.loadtxt(ROOT / "docs" / entry["design"], dtype=np.int8)
+    check = entry["models"]["remeshed"]["check"]
+    model = DeviceModel(with_design(cfg, design), opt.polarization, comm=MPI.COMM_WORLD,
+                        cache=mesh_cache)
+    got = model.evaluate(check["W"])
+    T = got["phi_out"] / got["phi_out_ref"]
+    assert T == pytest.approx(check["T"], abs=1e-4), (fig, check)
+
+
+def test_every_documented_figure_has_its_config():
+    for fig, entry in _documented():
+        assert list(CONFIGS.glob(f"{fig}_*.toml")), fig
+        assert (ROOT / "docs" / entry["design"]).exists(), entry["design"]
+
+
+@pytest.mark.parametrize("config", sorted(CONFIGS.glob("*.toml")), ids=lambda p: p.stem)
+def test_paper_configs_load(config):
+    """Every figure's config is valid: device, its study table, and its design file."""
+    import tomllib
+
+    from pncdolfinx.config import load_config, load_study
+    from pncdolfinx.geometry.devices import device_layout
+
+    cfg = load_config(config)
+    device_layout(cfg)  # the geometry is consistent (cavity on its block, ports inside)
+    tables = tomllib.loads(config.read_text())
+    for study in ("optimize", "spectrum", "bands", "mode"):
+        if study in tables:
+            load_study(config, study)
+    assert config.stem.startswith("fig") and config.read_text().startswith("# Fig.")
