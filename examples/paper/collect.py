@@ -103,8 +103,8 @@ def optimized(res: Path, fig: str) -> tuple[dict, str] | None:
     FIGS.mkdir(parents=True, exist_ok=True)
     np.savetxt(FIGS / f"{fig}-design.txt", design, fmt="%d")
     hist = json.loads((run / "history.json").read_text())
-    gens = [p["history"][-1]["generation"] for p in hist.get("previous", []) if p["history"]]
-    gens.append(hist["history"][-1]["generation"] if hist["history"] else 0)
+    gens = [p["history"][-1]["generation"] + 1 for p in hist.get("previous", []) if p["history"]]
+    gens.append(hist["history"][-1]["generation"] + 1 if hist["history"] else 0)
     paper = PAPER[fig]
     numbers = {"target": paper["W"], "fitness": result["best_fitness"],
                "evaluations": result["evaluations"], "generations": gens,
