@@ -147,3 +147,35 @@ def test_convergence_of_a_design_over_models(tmp_path):
                      models=("optimizer", "remeshed", "p3"), cache=tmp_path / "c",
                      progress=said.append)
     assert again == out and all("done before" in m for m in said)
+
+
+@pytest.mark.mpi
+@pytest.mark.slow
+def test_converge_script_on_two_ranks(tmp_path):
+    """examples/paper/converge.py under mpiexec -n 2 with a cold cache: the optimizer's model
+    is built on rank 0 alone, so PETSc must be up on every rank before (it hung there)."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from conftest import ROOT, mpiexec, tiny_optimize_toml
+
+    exe = mpiexec()
+    if exe is None:
+        pytest.skip("mpiexec not found")
+    cfg = tmp_path / "t.toml"
+    cfg.write_text(tiny_optimize_toml(6, "W = 0.596\nN = 6\nrefine_generations = 0\n"))
+    res = tmp_path / "res"
+    res.mkdir()
+    np.savez(res / "best_design.npz", design=np.ones((6, 6), dtype=np.int8), fitness=0.9)
+    env = dict(os.environ, PNC_MESH_CACHE=str(tmp_path / "c"), OMP_NUM_THREADS="1")
+    proc = subprocess.run([exe, "-n", "2", sys.executable,
+                           str(ROOT / "examples" / "paper" / "converge.py"), str(cfg), str(res),
+                           "--models", "optimizer,remeshed", "--max-solves", "16"],
+                          capture_output=True, text=True, timeout=900, env=env)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    out = json.loads((res / "converge" / "converge.json").read_text())
+    a, b = out["optimizer"]["mode"], out["remeshed"]["mode"]
+    assert b["W0"] == pytest.approx(a["W0"], rel=2e-3) and b["Q"] == pytest.approx(a["Q"],
+                                                                                  rel=0.05)

@@ -110,7 +110,8 @@ def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progr
 
     from pncdolfinx.optimize.evaluate import with_design
     from pncdolfinx.parallel import idle_barrier
-    from pncdolfinx.spectrum import DeviceModel
+    from pncdolfinx.solvers import lu  # noqa: F401  (PETSc initializes on every rank, here:
+    from pncdolfinx.spectrum import DeviceModel  # not first inside a rank-0-only branch)
 
     def say(msg: str) -> None:
         if progress is not None and comm.rank == 0:
@@ -136,7 +137,9 @@ def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progr
             if comm.rank == 0:
                 from pncdolfinx.optimize.run import make_evaluator
 
-                ev = make_evaluator(cfg, opt, MPI.COMM_SELF, design.shape[0], cache=cache)
+                # the target's evaluator only: its model is the sweep's (no sidebands)
+                ev = make_evaluator(cfg, replace(opt, q_min=0.0), MPI.COMM_SELF,
+                                    design.shape[0], cache=cache)
                 model = ev.glued_device(design)
                 summary = _sweep(model, with_design(cfg, design), opt, folder, say,
                                  n_points, max_solves, t0)

@@ -83,7 +83,11 @@ def final_spectra(cfg, opt, design, *, comm, outdir, cache=None, progress=None) 
         from pncdolfinx.optimize.run import make_evaluator
 
         if comm.rank == 0:
-            ev = make_evaluator(cfg, opt, MPI.COMM_SELF, design.shape[0], cache=cache)
+            import dataclasses
+
+            # the target's evaluator only (not the sidebands of a Q-aware objective)
+            ev = make_evaluator(cfg, dataclasses.replace(opt, q_min=0.0), MPI.COMM_SELF,
+                                design.shape[0], cache=cache)
             glued = ev.glued_device(design)
             say(f"spectrum on the optimizer's mesh ({glued.dofs} dofs, serial)")
             spec = compute_spectrum(best_cfg, sweep, comm=MPI.COMM_SELF, model=glued,
