@@ -48,3 +48,31 @@ def test_every_piece_of_a_glued_field_is_rendered_and_cropped(tmp_path):
     assert np.abs(left - right).sum() > 100  # and the two differ
     column = img[:, int(0.5 * w)].sum(axis=1)
     assert (column[: int(0.1 * h)] < 740).mean() > 0.9  # field up to the top edge
+
+
+def test_the_pixel_cavity_piece_leaves_void_pixels_out():
+    """A ring design: its field restricted to the solid pixels equals the field there, and
+    the sampled picture has NaN (vacuum, white) in the void centre, not u = 0."""
+    from types import SimpleNamespace
+
+    import dolfinx.fem
+
+    from pncdolfinx.optimize.pixels import PixelCell
+    from pncdolfinx.solvers.sampling import sample_on_grid
+
+    rect = SimpleNamespace(x0=0.0, y0=0.0, x1=1.0, y1=1.0)
+    pc = PixelCell(rect, 6, polarization="sh")
+    w = np.ones((6, 6))
+    w[2:4, 2:4] = 0.0  # a void centre
+    f = dolfinx.fem.Function(pc.V)
+    f.interpolate(lambda x: 1.0 + x[0] + 2 * x[1] ** 2)
+    g = pc.solid_piece(f, w.ravel())
+    grid = sample_on_grid(g, rect, n=60)
+    u = grid["u"][..., 0]
+    X, Y = np.meshgrid(grid["x"], grid["y"])
+    inside = (abs(X - 0.5) < 0.15) & (abs(Y - 0.5) < 0.15)
+    assert np.isnan(u[inside]).all()
+    ring = np.isfinite(u)
+    assert ring.sum() > 0.7 * u.size
+    assert np.allclose(u[ring], 1.0 + X[ring] + 2 * Y[ring] ** 2, atol=1e-10)  # P2 exact
+    assert pc.solid_piece(f, np.ones(36)) is f

@@ -436,6 +436,7 @@ class GluedDevice:
         from pncdolfinx.spectrum import reference_problem
 
         ev = self.ev = evaluator
+        self.design = np.asarray(design)
         self.comm = ev.comm
         self.K_c, self.M_c, bnd, match, inner, self.V_c = ev._cavity_matrices(
             np.asarray(design))
@@ -531,6 +532,9 @@ class GluedDevice:
                                output=family_of(self.ev.cfg).norm_port))
         fc = dolfinx.fem.Function(self.V_c, name="u")
         fc.x.array[:] = u_c
+        pixels = getattr(self.ev, "pixels", None)
+        if pixels is not None:  # the pixel mesh: its void pixels are vacuum, not solid
+            fc = pixels.solid_piece(fc, self.ev.weights(self.design))
         self.last_field = (f, fc)  # exterior and cavity pieces of the glued field
         return out
 

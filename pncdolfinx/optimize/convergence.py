@@ -124,7 +124,7 @@ def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progr
         done = json.loads(path.read_text())
     done = comm.bcast(done, root=0)
     for name in models:
-        if name in done:
+        if name in done and (name != "optimizer" or (out / "field.npz").exists()):
             say(f"{name}: done before (converge.json)")
             continue
         folder = out / name
@@ -141,9 +141,9 @@ def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progr
                 ev = make_evaluator(cfg, replace(opt, q_min=0.0), MPI.COMM_SELF,
                                     design.shape[0], cache=cache)
                 model = ev.glued_device(design)
-                summary = _sweep(model, with_design(cfg, design), opt, folder, say,
-                                 n_points, max_solves, t0)
-                _field(model, ev.ext.dm.layout, summary, opt, out)
+                summary = done.get(name) or _sweep(model, with_design(cfg, design), opt,
+                                                   folder, say, n_points, max_solves, t0)
+                _field(model, ev.ext.dm.layout, summary, opt, out)  # (again, if deleted)
             idle_barrier(comm)
             summary = comm.bcast(summary, root=0)
         else:

@@ -124,6 +124,7 @@ class PixelCell:
         col = np.floor((mid[:, 0] - rect.x0) / h).astype(int)
         row = np.floor((mid[:, 1] - rect.y0) / h).astype(int)
         pix = row * M + col
+        self.cell_pixel = pix  # the pixel of every cell
         self.kind = ((np.arange(M * M) // M + np.arange(M * M) % M) % 2).astype(np.int8)
         order = np.argsort(pix, kind="stable")
         if not np.array_equal(np.bincount(pix, minlength=M * M), np.full(M * M, 2)):
@@ -190,6 +191,28 @@ class PixelCell:
         self._diag_slot = np.searchsorted(keys, r * self.n_dofs + r)
 
     # ------------------------------------------------------------------ assembly
+    def solid_piece(self, f, w: np.ndarray):
+        """``f`` restricted to the solid pixels (``w`` > 1/2), for pictures and files.
+
+        On the whole structured mesh the void pixels carry u = 0, which a picture would
+        draw as solid at rest; on the solid pixels' submesh they are vacuum, as in the
+        gmsh meshes. Returns ``f`` itself when every pixel is solid.
+        """
+        import dolfinx.fem
+        import dolfinx.mesh
+
+        solid = np.asarray(w).ravel()[self.cell_pixel] > 0.5
+        if solid.all():
+            return f
+        cells = np.flatnonzero(solid).astype(np.int32)
+        sub, cell_map, _, _ = dolfinx.mesh.create_submesh(self.mesh, self.mesh.topology.dim,
+                                                          cells)
+        g = dolfinx.fem.Function(dolfinx.fem.functionspace(sub, f.function_space.ufl_element()),
+                                 name=f.name)
+        own = np.arange(len(cells), dtype=np.int32)
+        g.interpolate(f, cells0=cell_map.sub_topology_to_topology(own, False), cells1=own)
+        return g
+
     def untouched(self, w: np.ndarray) -> np.ndarray:
         """Interior dofs that no pixel of nonzero weight touches.
 
