@@ -91,7 +91,8 @@ class WaveguideDispersion:
 
     def crossings(self, w: float) -> list[tuple[float, int]]:
         """``(k_x, parity)`` where a guided branch crosses frequency ``w``."""
-        return branch_crossings(self.kx, self.modes, self.guided, self.parity, w)
+        return branch_crossings(self.kx, self.modes, self.guided, self.parity, w,
+                                gap=(self.gap.lower, self.gap.upper))
 
     def to_dict(self) -> dict:
         """JSON-ready dict."""

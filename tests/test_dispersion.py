@@ -29,3 +29,23 @@ def test_unguided_samples_break_a_branch():
     guided = np.array([[True], [True], [False], [True], [True]])
     assert branch_crossings(kx, modes, guided, np.ones_like(modes), 0.46) == []
     assert len(branch_crossings(kx, modes, guided, np.ones_like(modes), 0.41)) == 1
+
+
+def test_a_branch_entering_the_gap_between_samples_crosses_a_frequency_in_the_gap():
+    # a steep branch: in the bulk bands (below the gap at 0.392) at the first sample,
+    # guided at the second; W = 0.3948 lies in the gap, so the branch is guided where it
+    # crosses W (the in-plane target of the paper's Fig. 9a, missed on a 21-point grid)
+    kx = np.array([0.50, 0.55]) * np.pi
+    modes = np.array([[0.3905], [0.4103]])
+    guided = np.array([[False], [True]])
+    parity = np.ones_like(modes)
+    assert branch_crossings(kx, modes, guided, parity, 0.394831) == []  # gap unknown
+    hits = branch_crossings(kx, modes, guided, parity, 0.394831, gap=(0.392, 0.617))
+    assert len(hits) == 1
+    k = 0.50 * np.pi + (0.394831 - 0.3905) / (0.4103 - 0.3905) * 0.05 * np.pi
+    assert hits[0] == (pytest.approx(k, abs=1e-12), 1)
+    # a frequency in the bulk bands: an unguided sample still breaks the branch
+    assert branch_crossings(kx, modes, guided, parity, 0.391, gap=(0.392, 0.617)) == []
+    # two guided samples on one branch count once, whichever side it is joined from
+    assert len(branch_crossings(kx, modes, np.ones_like(guided), parity, 0.40,
+                                gap=(0.392, 0.617))) == 1

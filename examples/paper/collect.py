@@ -93,28 +93,39 @@ def bands(res: Path) -> tuple[dict, str] | None:
     return numbers, table
 
 
-def optimized(res: Path, fig: str) -> tuple[dict, str] | None:
-    """Figs. 3 and 9: the GA run, and the resonance on every model of the design."""
+def optimized(res: Path, fig: str, before: dict | None = None) -> tuple[dict, str] | None:
+    """Figs. 3 and 9: the GA run, and the resonance on every model of the design.
+
+    Without the GA run's files (a fresh checkout: ``results/`` is not committed) but with a
+    ``converge/converge.json`` of the committed design, the GA's numbers are kept from
+    ``before`` (the figure's entry of numbers.json) and the models are rebuilt.
+    """
     run = res / fig
-    if not (run / "result.json").exists():
-        return None
-    result = json.loads((run / "result.json").read_text())
-    design = np.load(run / "best_design.npz")["design"].astype(int)
-    FIGS.mkdir(parents=True, exist_ok=True)
-    np.savetxt(FIGS / f"{fig}-design.txt", design, fmt="%d")
-    hist = json.loads((run / "history.json").read_text())
-    gens = [p["history"][-1]["generation"] + 1 for p in hist.get("previous", []) if p["history"]]
-    gens.append(hist["history"][-1]["generation"] + 1 if hist["history"] else 0)
-    paper = PAPER[fig]
-    numbers = {"target": paper["W"], "fitness": result["best_fitness"],
-               "evaluations": result["evaluations"], "generations": gens,
-               "N": result["N"], "design": f"figures/paper/{fig}-design.txt"}
     conv = run / "converge" / "converge.json"
+    if (run / "result.json").exists():
+        result = json.loads((run / "result.json").read_text())
+        design = np.load(run / "best_design.npz")["design"].astype(int)
+        FIGS.mkdir(parents=True, exist_ok=True)
+        np.savetxt(FIGS / f"{fig}-design.txt", design[::-1], fmt="%d")  # top row first
+        hist = json.loads((run / "history.json").read_text())
+        gens = [p["history"][-1]["generation"] + 1 for p in hist.get("previous", [])
+                if p["history"]]
+        gens.append(hist["history"][-1]["generation"] + 1 if hist["history"] else 0)
+        numbers = {"target": PAPER[fig]["W"], "fitness": result["best_fitness"],
+                   "evaluations": result["evaluations"], "generations": gens,
+                   "N": result["N"], "design": f"figures/paper/{fig}-design.txt"}
+    elif conv.exists() and before and "fitness" in before:
+        numbers = {k: before[k] for k in ("target", "fitness", "evaluations", "generations",
+                                          "N", "design")}
+    else:
+        return None
+    paper = PAPER[fig]
     models = json.loads(conv.read_text()) if conv.exists() else {}
     numbers["models"] = models
+    gens = numbers["generations"]
     lines = [f"GA: {' + '.join(map(str, gens))} generations "
-             f"({result['evaluations']:,} evaluations), best fitness "
-             f"{result['best_fitness']:.4g}; design {result['N']} x {result['N']} "
+             f"({numbers['evaluations']:,} evaluations), best fitness "
+             f"{numbers['fitness']:.4g}; design {numbers['N']} x {numbers['N']} "
              f"([text](figures/paper/{fig}-design.txt)).", ""]
     head = ("| model | dofs | dip W0 | offset (linewidths) | drop | Q (FWHM) | Q (eigen) "
             "| Q (rational) | Fano q | T at target | shift from optimizer's (linewidths) |\n"
@@ -135,6 +146,15 @@ def optimized(res: Path, fig: str) -> tuple[dict, str] | None:
             f"{_fmt(d.get('Q_rational'), ',.0f')} | {_fmt(d.get('fano_q'), '.3g')} | "
             f"{_fmt(s.get('T_target'))} | {_fmt(s.get('shift_linewidths'), '+.2f')} |")
     lines += [head, *rows]
+    spec_path = run / "converge" / "optimizer" / "spectrum.json"
+    if spec_path.exists():  # every resonance of the optimizer's sweep (3c: R_A and R_B)
+        res_all = json.loads(spec_path.read_text()).get("resonances", [])
+        numbers["resonances"] = res_all
+        if res_all:
+            lines += ["", "Resonances in the optimizer's model's sweep: " + "; ".join(
+                f"{'dip' if r['kind'] == 'dip' else 'peak'} at {r['W0']:.7f} "
+                f"(Q {r['Q']:,.0f}, {'drop' if r['kind'] == 'dip' else 'raise'} "
+                f"{100 * r['efficiency']:.1f}%)" for r in res_all) + "."]
     for src, name, alt in (
             (run / "best_design.png", f"{fig}-design.png", "design"),
             (run / "converge" / "optimizer" / "spectrum.png", f"{fig}-spectrum.png",
@@ -146,6 +166,112 @@ def optimized(res: Path, fig: str) -> tuple[dict, str] | None:
         if pic:
             lines.append(f"\n![{alt}]({pic})")
     return numbers, "\n".join(lines)
+
+
+def intensity(res: Path) -> tuple[dict, str] | None:
+    """Fig. 6: the cavity's energy against W on the optimizer's model of the Fig. 3b cavity.
+
+    The peak's FWHM and Q beside the cavity mode's complex eigenfrequency and the T dip;
+    the picture overlays the Lorentzian of the eigenfrequency on the sampled intensity.
+    """
+    from pncdolfinx.analysis.spectra import find_resonances
+
+    run = res / "fig03b" / "converge"
+    spec_path, conv = run / "optimizer" / "spectrum.json", run / "converge.json"
+    if not (spec_path.exists() and conv.exists()):
+        return None
+    spec = json.loads(spec_path.read_text())
+    model = json.loads(conv.read_text()).get("optimizer", {})
+    if spec.get("cavity_intensity") is None or not model.get("mode"):
+        return None
+    W = np.asarray(spec["W"], dtype=float)
+    inten = np.asarray(spec["cavity_intensity"], dtype=float)
+    y = inten / inten.max()
+    peaks = [r for r in find_resonances(W, y, prominence=0.3) if r.kind == "peak"]
+    if not peaks:
+        return None
+    pk = max(peaks, key=lambda r: r.T0)
+    mode, dip = model["mode"], model.get("dip", {})
+    numbers = {"W0": pk.W0, "fwhm": pk.fwhm, "Q": pk.Q, "samples_in_fwhm": pk.samples_in_fwhm,
+               "mode": mode, "dip_Q_fwhm": dip.get("Q_fwhm")}
+    table = ("| | peak W0 | FWHM | Q |\n|---|---|---|---|\n"
+             "| paper (intensity) | | 1.362e-6 | 459,848 |\n"
+             "| paper (T dip, Fig. 3b) | | | 107,528 |\n"
+             f"| ours, cavity intensity | {pk.W0:.7f} | {pk.fwhm:.4g} | {pk.Q:,.0f} |\n"
+             f"| ours, cavity mode (eigenfrequency) | {mode['W0']:.7f} | "
+             f"{mode['W0'] / mode['Q']:.4g} | {mode['Q']:,.0f} |\n"
+             + (f"| ours, T dip | {dip['W0']:.7f} | {dip['W0'] / dip['Q_fwhm']:.4g} | "
+                f"{dip['Q_fwhm']:,.0f} |" if dip else ""))
+    from pncdolfinx.viz import _pyplot
+
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    g = mode["W0"] / mode["Q"] / 2
+    Wf = np.linspace(W.min(), W.max(), 800)
+    ax.plot((Wf - mode["W0"]) * 1e6, g**2 / ((Wf - mode["W0"]) ** 2 + g**2), "-",
+            color="#d62728", lw=1, label=f"Lorentzian of the mode, Q {mode['Q']:,.0f}")
+    ax.plot((W - mode["W0"]) * 1e6, y, "o", color="k", ms=3,
+            label=f"cavity energy (sampled), Q {pk.Q:,.0f}")
+    ax.set_xlabel(f"(W - {mode['W0']:.7f}) x 1e6")
+    ax.set_ylabel("cavity energy / its maximum")
+    ax.set_xlim(-10 * g * 1e6, 10 * g * 1e6)
+    ax.legend(fontsize=8)
+    ax.set_title("Fig. 6: the Fig. 3b cavity's intensity spectrum (optimizer's model)",
+                 fontsize=9)
+    FIGS.mkdir(parents=True, exist_ok=True)
+    fig.savefig(FIGS / "fig06-intensity.png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    table += "\n\n![cavity intensity spectrum](figures/paper/fig06-intensity.png)"
+    return numbers, table
+
+
+def _dip(spec_path: Path) -> dict | None:
+    """The deepest dip of a saved spectrum."""
+    if not spec_path.exists():
+        return None
+    dips = [r for r in json.loads(spec_path.read_text()).get("resonances", [])
+            if r["kind"] == "dip"]
+    return max(dips, key=lambda r: r["efficiency"]) if dips else None
+
+
+def same_cavity(res: Path, fig: str, cases: list[tuple[str, str, str]]) -> tuple[dict, str] | None:
+    """Figs. 4 and 8: the Fig. 3b cavity on other devices; its mode and its dip on each.
+
+    ``cases``: (label, result folder under ``res``, the paper's numbers); the folder
+    ``fig03b`` stands for the Fig. 3b device itself (its remeshed P2 model).
+    """
+    rows, numbers = [], {}
+    for label, folder, paper in cases:
+        if folder == "fig03b":
+            conv = res / "fig03b" / "converge" / "converge.json"
+            s = json.loads(conv.read_text()).get("remeshed") if conv.exists() else None
+            mode = s["mode"] if s and s.get("mode") else None
+            dip = s.get("dip") if s else None
+            if dip:
+                dip = {"W0": dip["W0"], "Q": dip["Q_fwhm"], "efficiency": dip["efficiency"]}
+        else:
+            mpath = res / folder / "mode.json"
+            best = json.loads(mpath.read_text())["best"] if mpath.exists() else None
+            mode = {"W0": best["W_real"], "Q": best["Q"], "fraction": best["fraction"]} \
+                if best else None
+            dip = _dip(res / folder / "spectrum.json")
+        if mode is None and dip is None:
+            continue
+        numbers[label] = {"mode": mode, "dip": dip}
+        rows.append(f"| {label} | {paper} | "
+                    + (f"{mode['W0']:.7f} | {mode['Q']:,.0f} | " if mode else "n/a | | ")
+                    + (f"{dip['W0']:.7f} | {dip['Q']:,.0f} | {100 * dip['efficiency']:.1f}% |"
+                       if dip else "not run | | |"))
+    if not rows:
+        return None
+    table = ("| case | paper | cavity mode W0 | Q (eigen) | dip W0 | Q (FWHM) | drop |\n"
+             "|---|---|---|---|---|---|---|\n" + "\n".join(rows))
+    for label, folder, _ in cases:
+        name = f"{fig}-{folder}-spectrum.png"
+        pic = _png(res / folder / "spectrum.png", name) if folder != "fig03b" else None
+        if pic:
+            table += f"\n\n![{label}: spectrum]({pic})"
+    return numbers, table
 
 
 def _replace(doc: str, fig: str, table: str) -> str:
@@ -166,7 +292,16 @@ def main(argv=None) -> int:
     doc = DOC.read_text()
     collected = {"fig02": bands(res)}
     for fig in PAPER:
-        collected[fig] = optimized(res, fig)
+        collected[fig] = optimized(res, fig, numbers.get(fig))
+    collected["fig06"] = intensity(res)
+    collected["fig04"] = same_cavity(res, "fig04", [
+        ("19a x 12.7a", "fig04_model_19x12.7", "same topology, smaller Q"),
+        ("21a x 14.7a (Fig. 3b)", "fig03b", "Q 107,528"),
+        ("23a x 16.7a", "fig04_model_23x16.7", "same topology, larger Q")])
+    collected["fig08"] = same_cavity(res, "fig08", [
+        ("H = a", "fig08_h1", "resonance 0.626815"),
+        ("H = 2a (Fig. 3b)", "fig03b", "0.6263142 (target)"),
+        ("H = 3a", "fig08_h3", "resonance 0.6262974, Q 4,344,376")])
     for fig, got in collected.items():
         if got is None:
             print(f"{fig}: no results under {res}, left as it is")

@@ -1,6 +1,7 @@
 """Mesh convergence of an optimized filter: its resonance on the optimizer's model and refined.
 
-For the design in RESULTS/best_design.npz (a ``pnc optimize CONFIG -o RESULTS`` run):
+For the design in RESULTS/best_design.npz (a ``pnc optimize CONFIG -o RESULTS`` run), or
+the one given by ``--design`` (a committed 0/1 text file, docs/figures/paper/figNN-design.txt):
 the cavity mode and a resolved sweep of T on the optimizer's own model, on the remeshed
 device (P2), with cubic elements (P3) and on a finer P2 mesh. Writes
 RESULTS/converge/converge.json (one summary per model, shift of W0 in linewidths),
@@ -26,7 +27,14 @@ def main(argv=None) -> int:
     import numpy as np
     from mpi4py import MPI
 
-    from pncdolfinx.config import load_config, load_study
+    from pncdolfinx.config import ConfigError, load_config, load_study, parse_design
+
+    def load_design(path: Path):
+        if path.suffix != ".npz":
+            return parse_design(str(path), 0)
+        if not path.is_file():
+            raise ConfigError(f"{path}: no such design (run pnc optimize, or give --design)")
+        return np.load(path)["design"]
     from pncdolfinx.optimize.convergence import MODELS, converge
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -34,13 +42,17 @@ def main(argv=None) -> int:
     p.add_argument("results")
     p.add_argument("--models", default=",".join(MODELS),
                    help=f"comma-separated, from {', '.join(MODELS)}")
+    p.add_argument("--design", default=None,
+                   help="design file (.npz of a GA run, .npy or 0/1 text; default: "
+                        "RESULTS/best_design.npz)")
     p.add_argument("--max-solves", type=int, default=40)
     p.add_argument("--cache", default=None, help="mesh cache (default: $PNC_MESH_CACHE)")
     args = p.parse_args(argv)
     comm = MPI.COMM_WORLD
     cfg = load_config(args.config)
     opt = load_study(args.config, "optimize")
-    design = np.load(Path(args.results) / "best_design.npz")["design"]
+    design = load_design(Path(args.design) if args.design
+                         else Path(args.results) / "best_design.npz")
     models = [m for m in args.models.split(",") if m]
     bad = [m for m in models if m not in MODELS]
     if bad:
