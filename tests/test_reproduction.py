@@ -7,7 +7,6 @@ the documented sample frequency, and T must equal the documented T to 1e-4.
 
 import json
 
-import numpy as np
 import pytest
 from conftest import ROOT
 
@@ -29,13 +28,13 @@ def _documented():
 def test_documented_design_reproduces_its_transmission(fig, entry, mesh_cache):
     from mpi4py import MPI
 
-    from pncdolfinx.config import load_config, load_study
+    from pncdolfinx.config import load_config, load_study, parse_design
     from pncdolfinx.optimize.evaluate import with_design
     from pncdolfinx.spectrum import DeviceModel
 
     config = next(CONFIGS.glob(f"{fig}_*.toml"))
     cfg, opt = load_config(config), load_study(config, "optimize")
-    design = np.loadtxt(ROOT / "docs" / entry["design"], dtype=np.int8)
+    design = parse_design(str(ROOT / "docs" / entry["design"]), 0)  # top row first
     check = entry["models"]["remeshed"]["check"]
     model = DeviceModel(with_design(cfg, design), opt.polarization, comm=MPI.COMM_WORLD,
                         cache=mesh_cache)

@@ -274,6 +274,27 @@ def same_cavity(res: Path, fig: str, cases: list[tuple[str, str, str]]) -> tuple
     return numbers, table
 
 
+def model_sizes(res: Path) -> tuple[dict, str] | None:
+    """Fig. 4: the Fig. 3b cavity's mode on three model sizes, P2 and P3 (fig04_modes.py)."""
+    path = res / "fig04" / "modes.json"
+    if not path.exists():
+        return None
+    modes = json.loads(path.read_text())
+    sizes = list(dict.fromkeys(m["model"] for m in modes.values()))
+    paper = {"19a x 12.7a": "same topology, smaller Q", "21a x 14.7a": "Q 107,528 (Fig. 3b)",
+             "23a x 16.7a": "same topology, larger Q"}
+    rows = []
+    for size in sizes:
+        cells = []
+        for deg in (2, 3):
+            m = modes.get(f"{size}, P{deg}")
+            cells.append(f"{m['W0']:.7f} | {m['Q']:,.0f}" if m else "not run | ")
+        rows.append(f"| {size} | {paper.get(size, '')} | " + " | ".join(cells) + " |")
+    table = ("| model | paper | W0 (P2) | Q (P2) | W0 (P3) | Q (P3) |\n"
+             "|---|---|---|---|---|---|\n" + "\n".join(rows))
+    return modes, table
+
+
 def _replace(doc: str, fig: str, table: str) -> str:
     pat = re.compile(rf"(<!-- collect:{fig} -->\n).*?(\n<!-- /collect -->)", re.S)
     if not pat.search(doc):
@@ -294,10 +315,7 @@ def main(argv=None) -> int:
     for fig in PAPER:
         collected[fig] = optimized(res, fig, numbers.get(fig))
     collected["fig06"] = intensity(res)
-    collected["fig04"] = same_cavity(res, "fig04", [
-        ("19a x 12.7a", "fig04_model_19x12.7", "same topology, smaller Q"),
-        ("21a x 14.7a (Fig. 3b)", "fig03b", "Q 107,528"),
-        ("23a x 16.7a", "fig04_model_23x16.7", "same topology, larger Q")])
+    collected["fig04"] = model_sizes(res)
     collected["fig08"] = same_cavity(res, "fig08", [
         ("H = a", "fig08_h1", "resonance 0.626815"),
         ("H = 2a (Fig. 3b)", "fig03b", "0.6263142 (target)"),
