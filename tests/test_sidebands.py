@@ -179,3 +179,27 @@ def test_converge_script_on_two_ranks(tmp_path):
     a, b = out["optimizer"]["mode"], out["remeshed"]["mode"]
     assert b["W0"] == pytest.approx(a["W0"], rel=2e-3) and b["Q"] == pytest.approx(a["Q"],
                                                                                   rel=0.05)
+
+
+def test_refined_models_follow_the_optimizers_resonance_not_the_nearest():
+    # Fig. 3c: on the remeshed device a broad mode (R_B, Q 2.7e3) lies nearer the target
+    # than the sharp one the optimizer made (R_A, Q 5.8e4); the refined model must be
+    # reported on R_A, which the optimizer's mode identifies by its Q
+    from types import SimpleNamespace
+
+    from pncdolfinx.optimize.convergence import _cavity_mode
+
+    def mode(W, Q, fraction=0.18):
+        return SimpleNamespace(W=complex(W, W / (2 * Q)), Q=Q, fraction=fraction)
+
+    W = 0.7126512
+    sharp, broad = mode(0.7125136, 5.88e4), mode(0.7127445, 2714)
+    leaky = mode(0.7126500, 3e5, fraction=0.01)  # not a cavity mode
+    modes = [broad, sharp, leaky]
+    assert _cavity_mode(modes, W) is broad  # nearest the target
+    like = {"W0": 0.7126469, "Q": 5.79e4}
+    assert _cavity_mode(modes, W, like) is sharp
+    assert _cavity_mode(modes, W, {"W0": 0.7127, "Q": 3000}) is broad
+    far = mode(0.75, 5.79e4)  # the same Q far from the target is another resonance
+    assert _cavity_mode([broad, far], W, like) is broad
+    assert _cavity_mode([leaky], W, like) is None

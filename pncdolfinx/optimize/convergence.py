@@ -44,9 +44,20 @@ def refined(cfg, model: str):
     raise ValueError(f"unknown model {model!r}: choose from {', '.join(MODELS)}")
 
 
-def _cavity_mode(modes, W: float):
-    """The cavity mode nearest the target (at least 10% of its energy in the cavity)."""
+def _cavity_mode(modes, W: float, like: dict | None = None):
+    """The cavity mode (at least 10% of its energy in the cavity) a model is reported on.
+
+    Without ``like``: the one nearest the target. With ``like`` (the optimizer's model's
+    mode, ``{"W0", "Q"}``): the one nearest it in log Q, among those within 0.5% of the
+    target, so that a refined model follows the same resonance even where a second cavity
+    mode (Fig. 3c: a sharp R_A beside a broad R_B) is nearer the target on that mesh.
+    """
     cav = [m for m in modes if m.fraction >= 0.1]
+    if like is not None:
+        near = [m for m in cav if abs(m.W.real - W) <= 5e-3 * W]
+        if near:
+            return min(near, key=lambda m: (abs(math.log(m.Q / like["Q"])),
+                                            abs(m.W.real - like["W0"])))
     if not cav:
         return None
     return min(cav, key=lambda m: abs(m.W.real - W))
@@ -149,7 +160,8 @@ def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progr
         else:
             c = refined(with_design(cfg, design), name)
             model = DeviceModel(c, opt.polarization, comm=comm, cache=cache)
-            summary = _sweep(model, c, opt, folder, say, n_points, max_solves, t0)
+            like = done.get("optimizer", {}).get("mode")
+            summary = _sweep(model, c, opt, folder, say, n_points, max_solves, t0, like=like)
         done[name] = summary
         base = done.get("optimizer", {}).get("dip")
         for s in done.values():
@@ -180,7 +192,7 @@ def _field(glued, layout, summary: dict, opt, out: Path) -> None:
                title=f"{opt.polarization} |u| at W = {W:.7f} (optimizer's model)")
 
 
-def _sweep(model, cfg, opt, folder, say, n_points, max_solves, t0) -> dict:
+def _sweep(model, cfg, opt, folder, say, n_points, max_solves, t0, like=None) -> dict:
     """Mode, then a sweep around it and the target: the summary of one model."""
     from pncdolfinx.params import Sweep
     from pncdolfinx.spectrum import compute_spectrum
@@ -188,7 +200,7 @@ def _sweep(model, cfg, opt, folder, say, n_points, max_solves, t0) -> dict:
 
     W = opt.W
     modes = model.modes(W, nev=4)
-    mode = _cavity_mode(modes, W)
+    mode = _cavity_mode(modes, W, like)
     if mode is not None:
         W0, gamma = mode.W.real, mode.W.real / mode.Q
         lo, hi = min(W, W0) - 6 * gamma, max(W, W0) + 6 * gamma
