@@ -146,6 +146,12 @@ def optimized(res: Path, fig: str, before: dict | None = None) -> tuple[dict, st
             f"{_fmt(d.get('Q_rational'), ',.0f')} | {_fmt(d.get('fano_q'), '.3g')} | "
             f"{_fmt(s.get('T_target'))} | {_fmt(s.get('shift_linewidths'), '+.2f')} |")
     lines += [head, *rows]
+    several = {n: m["cavity_modes"] for n, m in models.items()
+               if len(m.get("cavity_modes", [])) > 1}
+    if several:  # 3c: R_A and R_B, on every model
+        lines += ["", "Cavity modes found near the target (complex eigenfrequencies, W0 and Q):"]
+        lines += [f"- {MODEL_NAMES.get(n, n)}: " + ", ".join(
+            f"{c['W0']:.7f} (Q {c['Q']:,.0f})" for c in cm) for n, cm in several.items()]
     spec_path = run / "converge" / "optimizer" / "spectrum.json"
     if spec_path.exists():  # every resonance of the optimizer's sweep (3c: R_A and R_B)
         res_all = json.loads(spec_path.read_text()).get("resonances", [])

@@ -71,8 +71,12 @@ def _line(spec, W0: float):
     return min(dips, key=lambda i: abs(spec.resonances[i].W0 - W0))
 
 
-def _summary(spec, mode, W: float, dofs: int, seconds: float) -> dict:
-    out = {"dofs": int(dofs), "seconds": seconds, "solves": len(spec.W)}
+def _summary(spec, mode, W: float, dofs: int, seconds: float, modes=()) -> dict:
+    out = {"dofs": int(dofs), "seconds": seconds, "solves": len(spec.W),
+           "cavity_modes": [{"W0": float(m.W.real), "Q": float(m.Q),
+                             "fraction": float(m.fraction)}
+                            for m in sorted(modes, key=lambda m: m.W.real)
+                            if m.fraction >= 0.1]}
     if mode is not None:
         out["mode"] = {"W0": float(mode.W.real), "Q": float(mode.Q),
                        "fraction": float(mode.fraction)}
@@ -217,4 +221,4 @@ def _sweep(model, cfg, opt, folder, say, n_points, max_solves, t0, like=None) ->
         spec.save(folder / "spectrum.json")
         plot_spectrum(spec.to_dict(), folder / "spectrum.png",
                       title=f"{folder.name}: {model.dofs} dofs")
-    return _summary(spec, mode, W, model.dofs, time.perf_counter() - t0)
+    return _summary(spec, mode, W, model.dofs, time.perf_counter() - t0, modes)
