@@ -28,6 +28,8 @@ def main(argv=None) -> int:
     from mpi4py import MPI
 
     from pncdolfinx.config import ConfigError, load_config, load_study, parse_design
+    from pncdolfinx.optimize.convergence import MODELS, converge
+    from pncdolfinx.params import ParameterError
 
     def load_design(path: Path):
         if path.suffix != ".npz":
@@ -35,7 +37,6 @@ def main(argv=None) -> int:
         if not path.is_file():
             raise ConfigError(f"{path}: no such design (run pnc optimize, or give --design)")
         return np.load(path)["design"]
-    from pncdolfinx.optimize.convergence import MODELS, converge
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("config")
@@ -49,10 +50,15 @@ def main(argv=None) -> int:
     p.add_argument("--cache", default=None, help="mesh cache (default: $PNC_MESH_CACHE)")
     args = p.parse_args(argv)
     comm = MPI.COMM_WORLD
-    cfg = load_config(args.config)
-    opt = load_study(args.config, "optimize")
-    design = load_design(Path(args.design) if args.design
-                         else Path(args.results) / "best_design.npz")
+    try:
+        cfg = load_config(args.config)
+        opt = load_study(args.config, "optimize")
+        design = load_design(Path(args.design) if args.design
+                             else Path(args.results) / "best_design.npz")
+    except (ConfigError, ParameterError) as e:  # every rank sees the same files
+        if comm.rank == 0:
+            print(f"error: {e}", file=sys.stderr)
+        return 2
     models = [m for m in args.models.split(",") if m]
     bad = [m for m in models if m not in MODELS]
     if bad:
