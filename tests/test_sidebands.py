@@ -203,3 +203,45 @@ def test_refined_models_follow_the_optimizers_resonance_not_the_nearest():
     far = mode(0.75, 5.79e4)  # the same Q far from the target is another resonance
     assert _cavity_mode([broad, far], W, like) is broad
     assert _cavity_mode([leaky], W, like) is None
+
+
+def test_a_distorted_line_is_flagged_in_the_summary_and_refresh_rebuilds_it(tmp_path):
+    # Fig. 3a: two overlapping dips; the FWHM of the one on the cavity mode spans both
+    # (Q 1.6e3) while its eigenfrequency's Q is 8.0e3. The spectrum's Q agreement flags
+    # it; the convergence summary must carry that flag and the trusted Q, and refresh()
+    # must rebuild an older converge.json from the saved spectrum without solving
+    import json
+
+    from pncdolfinx.optimize.convergence import _summary, refresh
+
+    W = 0.382547
+    data = {"W": [0.3818, 0.38186, 0.38196, 0.38202, 0.3821],
+            "T": [0.9, 0.0, 0.44, 0.0, 0.9],
+            "resonances": [
+                {"kind": "dip", "W0": 0.38186, "T0": 0.0, "efficiency": 1.0, "Q": 5325.0,
+                 "samples_in_fwhm": 9},
+                {"kind": "dip", "W0": 0.38202, "T0": 0.0, "efficiency": 1.0, "Q": 1637.0,
+                 "samples_in_fwhm": 16}],
+            "q_estimates": [
+                {"eigen": {"Q": 3137.0}, "agreement": {"flag": True, "Q": 3137.0,
+                                                       "trust": "eigen"}},
+                {"eigen": {"Q": 7976.0}, "rational": {"Q": 7976.0},
+                 "agreement": {"flag": True, "Q": 7976.0, "trust": "eigen"}}]}
+    mode = {"W0": 0.382024, "Q": 7976.0, "fraction": 0.69}
+    s = _summary(data, mode, W, 1000, 1.0, [mode, {"W0": 0.381858, "Q": 3137.0,
+                                                   "fraction": 0.5}])
+    assert s["dip"]["W0"] == 0.38202 and s["dip"]["Q_fwhm"] == 1637.0
+    assert s["dip"]["flagged"] is True
+    assert (s["dip"]["Q_trusted"], s["dip"]["trust"]) == (7976.0, "eigen")
+    assert [m["W0"] for m in s["cavity_modes"]] == [0.381858, 0.382024]  # sorted by W
+    assert s["check"] == {"W": 0.38186, "T": 0.0} and s["T_target"] is None
+
+    (tmp_path / "p3").mkdir()
+    (tmp_path / "p3" / "spectrum.json").write_text(json.dumps(data))
+    old = {k: v for k, v in s.items() if k != "cavity_modes"}
+    old["dip"] = {k: v for k, v in s["dip"].items() if k not in ("Q_trusted", "trust")}
+    old["dip"]["flagged"] = False  # what the summary said before it read the agreement
+    (tmp_path / "converge.json").write_text(json.dumps({"p3": old}))
+    got = refresh(tmp_path, W)["p3"]
+    assert got["dip"]["flagged"] is True and got["dip"]["Q_trusted"] == 7976.0
+    assert json.loads((tmp_path / "converge.json").read_text())["p3"] == got

@@ -142,10 +142,15 @@ def optimized(res: Path, fig: str, before: dict | None = None) -> tuple[dict, st
         rows.append(
             f"| {MODEL_NAMES.get(name, name)} | {s['dofs']:,} | {d['W0']:.7f} | "
             f"{_fmt(d.get('offset_linewidths'), '+.2f')} | {100 * d['efficiency']:.2f}% | "
-            f"{d['Q_fwhm']:,.0f} | {_fmt(d.get('Q_eigen'), ',.0f')} | "
+            f"{d['Q_fwhm']:,.0f}{' (!)' if d.get('flagged') else ''} | "
+            f"{_fmt(d.get('Q_eigen'), ',.0f')} | "
             f"{_fmt(d.get('Q_rational'), ',.0f')} | {_fmt(d.get('fano_q'), '.3g')} | "
             f"{_fmt(s.get('T_target'))} | {_fmt(s.get('shift_linewidths'), '+.2f')} |")
     lines += [head, *rows]
+    if any(s.get("dip", {}).get("flagged") for s in models.values()):
+        lines += ["", "(!) the Q estimates of this line disagree by more than 20% (a "
+                  "neighbouring resonance distorts it): its FWHM is not its Q; the complex "
+                  "eigenfrequency's Q is the one to read."]
     several = {n: m["cavity_modes"] for n, m in models.items()
                if len(m.get("cavity_modes", [])) > 1}
     if several:  # 3c: R_A and R_B, on every model

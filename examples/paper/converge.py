@@ -28,7 +28,7 @@ def main(argv=None) -> int:
     from mpi4py import MPI
 
     from pncdolfinx.config import ConfigError, load_config, load_study, parse_design
-    from pncdolfinx.optimize.convergence import MODELS, converge
+    from pncdolfinx.optimize.convergence import MODELS, converge, refresh
     from pncdolfinx.params import ParameterError
 
     def load_design(path: Path):
@@ -48,17 +48,24 @@ def main(argv=None) -> int:
                         "RESULTS/best_design.npz)")
     p.add_argument("--max-solves", type=int, default=40)
     p.add_argument("--cache", default=None, help="mesh cache (default: $PNC_MESH_CACHE)")
+    p.add_argument("--refresh", action="store_true",
+                   help="rebuild converge.json's summaries from the saved spectra (no solving)")
     args = p.parse_args(argv)
     comm = MPI.COMM_WORLD
     try:
         cfg = load_config(args.config)
         opt = load_study(args.config, "optimize")
-        design = load_design(Path(args.design) if args.design
-                             else Path(args.results) / "best_design.npz")
+        design = None if args.refresh else load_design(
+            Path(args.design) if args.design else Path(args.results) / "best_design.npz")
     except (ConfigError, ParameterError) as e:  # every rank sees the same files
         if comm.rank == 0:
             print(f"error: {e}", file=sys.stderr)
         return 2
+    if args.refresh:
+        if comm.rank == 0:
+            done = refresh(Path(args.results) / "converge", opt.W)
+            print(f"rebuilt the summaries of {', '.join(done)} from their spectra")
+        return 0
     models = [m for m in args.models.split(",") if m]
     bad = [m for m in models if m not in MODELS]
     if bad:

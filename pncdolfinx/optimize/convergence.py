@@ -63,40 +63,93 @@ def _cavity_mode(modes, W: float, like: dict | None = None):
     return min(cav, key=lambda m: abs(m.W.real - W))
 
 
-def _line(spec, W0: float):
-    """Index of the dip of ``spec`` nearest W0 (None without one)."""
-    dips = [i for i, r in enumerate(spec.resonances) if r.kind == "dip"]
+def _line(data: dict, W0: float):
+    """Index of the dip of a spectrum (``spectrum.json`` layout) nearest W0 (None without)."""
+    res = data["resonances"]
+    dips = [i for i, r in enumerate(res) if r["kind"] == "dip"]
     if not dips:
         return None
-    return min(dips, key=lambda i: abs(spec.resonances[i].W0 - W0))
+    return min(dips, key=lambda i: abs(res[i]["W0"] - W0))
 
 
-def _summary(spec, mode, W: float, dofs: int, seconds: float, modes=()) -> dict:
-    out = {"dofs": int(dofs), "seconds": seconds, "solves": len(spec.W),
-           "cavity_modes": [{"W0": float(m.W.real), "Q": float(m.Q),
-                             "fraction": float(m.fraction)}
-                            for m in sorted(modes, key=lambda m: m.W.real)
-                            if m.fraction >= 0.1]}
+def _mode_dict(m) -> dict:
+    return {"W0": float(m.W.real), "Q": float(m.Q), "fraction": float(m.fraction)}
+
+
+def _summary(data: dict, mode: dict | None, W: float, dofs: int, seconds: float,
+             modes: list[dict] = ()) -> dict:
+    """One model's summary from its spectrum (``spectrum.json`` layout) and cavity modes.
+
+    ``mode`` is the cavity mode the model is reported on and ``modes`` every cavity mode
+    found near the target (dicts ``W0, Q, fraction``).
+    """
+    Ws, Ts = np.asarray(data["W"], dtype=float), np.asarray(data["T"], dtype=float)
+    out = {"dofs": int(dofs), "seconds": seconds, "solves": len(Ws),
+           "cavity_modes": sorted((m for m in modes if m["fraction"] >= 0.1),
+                                  key=lambda m: m["W0"])}
     if mode is not None:
-        out["mode"] = {"W0": float(mode.W.real), "Q": float(mode.Q),
-                       "fraction": float(mode.fraction)}
-    i = _line(spec, mode.W.real if mode is not None else W)
-    k = int(np.argmin(spec.T))  # a solved sample, for checks that re-solve one frequency
-    out["check"] = {"W": float(spec.W[k]), "T": float(spec.T[k])}
-    at = np.argmin(np.abs(spec.W - W))
-    out["T_target"] = float(spec.T[at]) if abs(spec.W[at] - W) < 1e-12 * W else None
+        out["mode"] = dict(mode)
+    i = _line(data, mode["W0"] if mode is not None else W)
+    k = int(np.argmin(Ts))  # a solved sample, for checks that re-solve one frequency
+    out["check"] = {"W": float(Ws[k]), "T": float(Ts[k])}
+    at = np.argmin(np.abs(Ws - W))
+    out["T_target"] = float(Ts[at]) if abs(Ws[at] - W) < 1e-12 * W else None
     if i is not None:
-        r, est = spec.resonances[i], spec.q_estimates[i]
-        out["dip"] = {"W0": r.W0, "T0": r.T0, "efficiency": r.efficiency, "Q_fwhm": r.Q,
-                      "samples_in_fwhm": r.samples_in_fwhm,
-                      "offset_linewidths": (r.W0 - W) / (r.W0 / r.Q) if r.Q > 0 else None}
-        for k in ("eigen", "rational", "fano"):
-            if "Q" in est.get(k, {}):
-                out["dip"][f"Q_{k}"] = float(est[k]["Q"])
+        r, est = data["resonances"][i], data["q_estimates"][i]
+        out["dip"] = {"W0": r["W0"], "T0": r["T0"], "efficiency": r["efficiency"],
+                      "Q_fwhm": r["Q"], "samples_in_fwhm": r["samples_in_fwhm"]}
+        for key in ("eigen", "rational", "fano"):
+            if "Q" in est.get(key, {}):
+                out["dip"][f"Q_{key}"] = float(est[key]["Q"])
         if "q" in est.get("fano", {}):
             out["dip"]["fano_q"] = float(est["fano"]["q"])
-        out["dip"]["flagged"] = bool(est.get("flagged", False))
+        agree = est.get("agreement", {})
+        # the estimates disagree (a neighbouring resonance distorts the line): the FWHM is
+        # then not the Q, and the trusted estimate (the eigenfrequency's) is
+        out["dip"]["flagged"] = bool(agree.get("flag", False))
+        out["dip"]["Q_trusted"] = agree.get("Q")
+        out["dip"]["trust"] = agree.get("trust")
+        out["dip"]["offset_linewidths"] = (r["W0"] - W) / _linewidth(out["dip"])
     return out
+
+
+def _linewidth(dip: dict) -> float:
+    """The line's width in W: from its trusted Q (the FWHM's when none is trusted)."""
+    return dip["W0"] / (dip.get("Q_trusted") or dip["Q_fwhm"])
+
+
+def refresh(outdir, W: float) -> dict:
+    """Rebuild every model's summary in ``outdir/converge.json`` from its saved spectrum.
+
+    No solving: for when the summary's definition changed after the runs. The dofs,
+    timings and cavity modes of each model are kept.
+    """
+    out = Path(outdir)
+    path = out / "converge.json"
+    done = json.loads(path.read_text())
+    for name, s in done.items():
+        spec = out / name / "spectrum.json"
+        if not spec.exists():
+            continue
+        data = json.loads(spec.read_text())
+        modes = s.get("cavity_modes") or [  # summaries older than cavity_modes: the sweep's
+            {k: m[k] for k in ("W0", "Q", "fraction")} for m in data.get("modes", [])
+            if all(k in m for k in ("W0", "Q", "fraction"))] or (
+            [s["mode"]] if s.get("mode") else [])
+        done[name] = _summary(data, s.get("mode"), W, s["dofs"], s["seconds"], modes)
+    _shifts(done)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(done, indent=1))
+    tmp.replace(path)
+    return done
+
+
+def _shifts(done: dict) -> None:
+    """Each model's shift of W0 from the optimizer's model's, in its linewidths."""
+    base = done.get("optimizer", {}).get("dip")
+    for s in done.values():
+        if base and "dip" in s:
+            s["shift_linewidths"] = (s["dip"]["W0"] - base["W0"]) / _linewidth(base)
 
 
 def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progress=None,
@@ -167,11 +220,7 @@ def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progr
             like = done.get("optimizer", {}).get("mode")
             summary = _sweep(model, c, opt, folder, say, n_points, max_solves, t0, like=like)
         done[name] = summary
-        base = done.get("optimizer", {}).get("dip")
-        for s in done.values():
-            if base and "dip" in s:
-                s["shift_linewidths"] = (s["dip"]["W0"] - base["W0"]) / (base["W0"]
-                                                                         / base["Q_fwhm"])
+        _shifts(done)
         if comm.rank == 0:
             tmp = path.with_suffix(".tmp")
             tmp.write_text(json.dumps(done, indent=1))
@@ -221,4 +270,5 @@ def _sweep(model, cfg, opt, folder, say, n_points, max_solves, t0, like=None) ->
         spec.save(folder / "spectrum.json")
         plot_spectrum(spec.to_dict(), folder / "spectrum.png",
                       title=f"{folder.name}: {model.dofs} dofs")
-    return _summary(spec, mode, W, model.dofs, time.perf_counter() - t0, modes)
+    return _summary(spec.to_dict(), _mode_dict(mode) if mode is not None else None, W,
+                    model.dofs, time.perf_counter() - t0, [_mode_dict(m) for m in modes])
