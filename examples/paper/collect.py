@@ -43,10 +43,10 @@ MODEL_NAMES = {"optimizer": "optimizer's model (pixel cavity glued to the exteri
 
 def _png(src: Path, name: str) -> str | None:
     """Copy a picture into docs/figures/paper, shrunk until it is below 300 kB."""
-    if not src.exists():
-        return None
-    FIGS.mkdir(parents=True, exist_ok=True)
     dst = FIGS / name
+    if not src.exists():  # a committed picture of a run that is not here stays
+        return f"figures/paper/{name}" if dst.exists() else None
+    FIGS.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(src, dst)
     if dst.stat().st_size > MAX_PNG:
         from PIL import Image
@@ -121,6 +121,9 @@ def optimized(res: Path, fig: str, before: dict | None = None) -> tuple[dict, st
         return None
     paper = PAPER[fig]
     models = json.loads(conv.read_text()) if conv.exists() else {}
+    order = list(MODEL_NAMES)
+    models = dict(sorted(models.items(),
+                         key=lambda kv: order.index(kv[0]) if kv[0] in order else len(order)))
     numbers["models"] = models
     gens = numbers["generations"]
     lines = [f"GA: {' + '.join(map(str, gens))} generations "
