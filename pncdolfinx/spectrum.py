@@ -377,12 +377,15 @@ def eigen_estimates(model, spec: Spectrum, *, nev: int = 4, known=()) -> None:
 
 
 def eigen_seeds(model, sweep: Sweep, resonances, *, nev: int = 4,
-                min_fraction: float = 0.1) -> list:
+                min_fraction: float = 0.1, too_sharp: list | None = None) -> list:
     """Cavity modes in the sweep's window: where the sampler must look, seen or not.
 
     The complex eigenfrequencies about the window's centre and about every resonance found
     so far; a mode in the window with at least ``min_fraction`` of its energy in the cavity
     and Q below ``sweep.max_q`` is a resonance of the spectrum, however narrow.
+
+    Cavity modes in the window whose Q exceeds ``sweep.max_q`` are not seeds; they are
+    appended to ``too_sharp`` (when given), so that the caller can say so.
 
     Returns:
         The modes (each once), by frequency.
@@ -401,10 +404,17 @@ def eigen_seeds(model, sweep: Sweep, resonances, *, nev: int = 4,
         except ModeNotFoundError:
             continue
         for m in modes:
-            if (sweep.W_min <= m.W.real <= sweep.W_max and m.Q <= sweep.max_q
-                    and m.fraction >= min_fraction
-                    and all(abs(m.W.real - o.W.real) > 1e-3 * m.W.real / m.Q for o in found)):
+            if not (sweep.W_min <= m.W.real <= sweep.W_max and m.fraction >= min_fraction):
+                continue
+            if m.Q > sweep.max_q:
+                if too_sharp is not None and all(
+                        abs(m.W.real - o.W.real) > 1e-3 * m.W.real / m.Q for o in too_sharp):
+                    too_sharp.append(m)
+                continue
+            if all(abs(m.W.real - o.W.real) > 1e-3 * m.W.real / m.Q for o in found):
                 found.append(m)
+    if too_sharp is not None:
+        too_sharp.sort(key=lambda m: m.W.real)
     return sorted(found, key=lambda m: m.W.real)
 
 
@@ -589,17 +599,22 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
             run(new)
 
     modes: list = []  # the cavity modes in the window, once computed
+    too_sharp: list = []  # cavity modes in the window above max_q (reported, not sampled)
     refine()
     if sweep.eigen and hasattr(model, "modes"):
         # the complex eigenfrequencies show the resonances no sample has come near yet
         spec = _assemble(points, sweep.polarization, sweep, model.dofs, 0.0, estimates=False)
         if progress:
             progress("complex eigenfrequencies in the window (seeds for the sampler)")
-        modes = eigen_seeds(model, sweep, spec.resonances)
+        modes = eigen_seeds(model, sweep, spec.resonances, too_sharp=too_sharp)
         if progress:
             for m in modes:
                 progress(f"  cavity mode W = {m.W.real:.7f}, Q = {m.Q:.4g}, "
                          f"{100 * m.fraction:.0f}% of its energy in the cavity")
+            for m in too_sharp:
+                progress(f"warning: cavity mode at W = {m.W.real:.7f} has Q = {m.Q:.4g}, "
+                         f"above max_q = {sweep.max_q:g}: it is not resolved and the "
+                         "spectrum shows no line there; raise [spectrum] max_q to resolve it")
         refine()
     seconds = float(np.mean(timings)) if timings else 0.0
     spec = _assemble(points, sweep.polarization, sweep, model.dofs, seconds)
@@ -613,8 +628,11 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
                      f"{sweep.max_solves} spent): raise max_solves or narrow the range")
     spec.modes = [{**m.to_dict(), **p.to_dict(sweep.min_fwhm_samples)}
                   for m, p in zip(modes, _mode_poles(modes, spec.W), strict=True)]
+    spec.modes += [{**m.to_dict(), **p.to_dict(sweep.min_fwhm_samples), "resolved": False,
+                    "above_max_q": True}
+                   for m, p in zip(too_sharp, _mode_poles(too_sharp, spec.W), strict=True)]
     for p in spec.modes:
-        if not p["resolved"] and progress:
+        if not p["resolved"] and not p.get("above_max_q") and progress:
             progress(f"unresolved resonance: cavity mode at W0 = {p['W0']:.7f}, Q = "
                      f"{p['Q']:.4g} has {p['samples_in_fwhm']} samples in its FWHM: raise "
                      "max_solves or narrow the range")

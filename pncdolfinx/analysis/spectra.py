@@ -97,10 +97,12 @@ def _extremum(W, y, p: int, base: float, cap: float = np.inf) -> tuple[float, fl
     h = y[p - 1:p + 2] - base
     if np.any(h <= 0):
         return float(W[p]), float(y[p])
-    c2, c1, c0 = np.polyfit(w, 1.0 / h, 2)
+    scale = float(np.max(np.abs(w - W[p])))  # centred and scaled: a line 1e-8 wide at
+    x = (w - W[p]) / scale  # W ~ 0.6 is a well-conditioned fit in x, not in W
+    c2, c1, c0 = np.polyfit(x, 1.0 / h, 2)
     if c2 <= 0:
         return float(W[p]), float(y[p])
-    wv = -c1 / (2 * c2)
+    wv = W[p] + scale * (-c1 / (2 * c2))
     gv = c0 - c1**2 / (4 * c2)
     if not (w[0] < wv < w[2]) or gv <= 0 or base + 1.0 / gv < y[p]:
         return float(W[p]), float(y[p])
