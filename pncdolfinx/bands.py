@@ -203,6 +203,40 @@ def _sample_grid(layout, n: int = 24) -> np.ndarray:
     return np.array([(x, y) for x in xs for y in ys])
 
 
+def projected_bands(cell_problem, kx, n_ky: int, n_bands: int) -> np.ndarray:
+    """Bulk bands projected on k_x: (n_kx, n_bands, 2), each band's min and max over k_y.
+
+    Args:
+        cell_problem: Bloch problem of the unit cell.
+        kx: the k_x samples.
+        n_ky: k_y points over [0, pi/a].
+        n_bands: bands per k point.
+    """
+    from pncdolfinx.solvers.bloch import band_structure
+
+    kx = np.asarray(kx, dtype=float)
+    ky = np.linspace(0.0, np.pi, n_ky)
+    grid = np.array([(a, b) for a in kx for b in ky])
+    bulk = W_from_omega_hat(band_structure(cell_problem, grid, n_bands))
+    bulk = bulk.reshape(len(kx), len(ky), -1)
+    return np.stack([bulk.min(axis=1), bulk.max(axis=1)], axis=-1)
+
+
+def guided_mask(modes, projected, gap: Gap) -> np.ndarray:
+    """Which supercell modes (n_kx, n_modes) are guided: inside ``gap``, outside the bulk.
+
+    ``projected`` is :func:`projected_bands` at the same k_x; a mode within 1e-4 of the
+    gap's width of a projected band counts as bulk.
+    """
+    modes = np.asarray(modes, dtype=float)
+    tol = 1e-4 * (gap.upper - gap.lower)
+    in_bulk = np.zeros_like(modes, dtype=bool)
+    for b in range(projected.shape[1]):
+        lo, hi = projected[:, b, 0][:, None], projected[:, b, 1][:, None]
+        in_bulk |= (modes >= lo - tol) & (modes <= hi + tol)
+    return ~in_bulk & (modes > gap.lower) & (modes < gap.upper)
+
+
 def waveguide_dispersion(cfg: DeviceConfig, polarization: str, gap: Gap, cell_problem,
                          study: Bands, *, comm=None, cache=None,
                          progress=None) -> WaveguideDispersion:
@@ -219,14 +253,9 @@ def waveguide_dispersion(cfg: DeviceConfig, polarization: str, gap: Gap, cell_pr
         progress: optional callback ``progress(message)``.
     """
     from pncdolfinx.meshing import create_mesh
-    from pncdolfinx.solvers.bloch import band_structure
 
     kx = np.linspace(0.0, np.pi, study.n_kx)
-    ky = np.linspace(0.0, np.pi, study.n_ky)
-    grid = np.array([(a, b) for a in kx for b in ky])
-    bulk = W_from_omega_hat(band_structure(cell_problem, grid, study.n_bands))
-    bulk = bulk.reshape(len(kx), len(ky), -1)
-    projected = np.stack([bulk.min(axis=1), bulk.max(axis=1)], axis=-1)
+    projected = projected_bands(cell_problem, kx, study.n_ky, study.n_bands)
 
     layout = waveguide_supercell(cfg.lattice, cfg.waveguide)
     dm = create_mesh(layout, cfg.resolution, comm, cache=cache)
@@ -245,12 +274,7 @@ def waveguide_dispersion(cfg: DeviceConfig, polarization: str, gap: Gap, cell_pr
             progress(f"{polarization} supercell k_x = {k / np.pi:.3f} pi: "
                      f"{np.sum((modes[i] > gap.lower) & (modes[i] < gap.upper))} modes in gap")
     seconds = (time.perf_counter() - t0) / len(kx)
-    tol = 1e-4 * (gap.upper - gap.lower)
-    in_bulk = np.zeros_like(modes, dtype=bool)
-    for b in range(projected.shape[1]):
-        lo, hi = projected[:, b, 0][:, None], projected[:, b, 1][:, None]
-        in_bulk |= (modes >= lo - tol) & (modes <= hi + tol)
-    guided = ~in_bulk & (modes > gap.lower) & (modes < gap.upper)
+    guided = guided_mask(modes, projected, gap)
     targets = study.targets_sh if polarization == "sh" else study.targets_inplane
     return WaveguideDispersion(polarization, kx, projected, modes, guided, parity, gap,
                                int(prob.A.getSize()[0]), seconds, tuple(targets))

@@ -397,6 +397,9 @@ def eigen_seeds(model, sweep: Sweep, resonances, *, nev: int = 4,
     for r in resonances:
         if all(abs(r.W0 - t) > 0.05 * span for t in targets):
             targets.append(r.W0)
+    def new(m, among) -> bool:  # not the same eigenvalue found again about another centre
+        return all(abs(m.W.real - o.W.real) > 1e-3 * m.W.real / m.Q for o in among)
+
     found = []
     for t in targets:
         try:
@@ -407,11 +410,9 @@ def eigen_seeds(model, sweep: Sweep, resonances, *, nev: int = 4,
             if not (sweep.W_min <= m.W.real <= sweep.W_max and m.fraction >= min_fraction):
                 continue
             if m.Q > sweep.max_q:
-                if too_sharp is not None and all(
-                        abs(m.W.real - o.W.real) > 1e-3 * m.W.real / m.Q for o in too_sharp):
+                if too_sharp is not None and new(m, too_sharp):
                     too_sharp.append(m)
-                continue
-            if all(abs(m.W.real - o.W.real) > 1e-3 * m.W.real / m.Q for o in found):
+            elif new(m, found):
                 found.append(m)
     if too_sharp is not None:
         too_sharp.sort(key=lambda m: m.W.real)

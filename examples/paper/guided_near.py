@@ -25,12 +25,11 @@ def main(argv=None) -> int:
     import numpy as np
     from mpi4py import MPI
 
-    from pncdolfinx.bands import _problem, unit_cell_bands
+    from pncdolfinx.bands import _problem, guided_mask, projected_bands, unit_cell_bands
     from pncdolfinx.config import load_config, load_study
     from pncdolfinx.geometry.layouts import unit_cell, waveguide_supercell
     from pncdolfinx.meshing import create_mesh
     from pncdolfinx.params import W_from_omega_hat, omega_hat_from_W
-    from pncdolfinx.solvers.bloch import band_structure
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("config")
@@ -53,21 +52,15 @@ def main(argv=None) -> int:
     cell_prob = _problem(cell, pol, cfg.material.lam_hat, cfg.resolution.degree)
     gap = max(unit_cell_bands(cell_prob, study).gaps, key=lambda g: g.relative)
     kx = np.pi * np.linspace(*args.kx_range, args.n_kx)
-    ky = np.linspace(0.0, np.pi, args.n_ky)
-    bulk = W_from_omega_hat(band_structure(cell_prob, np.array([(a, b) for a in kx for b in ky]),
-                                           study.n_bands)).reshape(len(kx), len(ky), -1)
-    lo_b, hi_b = bulk.min(axis=1), bulk.max(axis=1)  # projected bands, (n_kx, n_bands)
+    projected = projected_bands(cell_prob, kx, args.n_ky, study.n_bands)
 
     sc = create_mesh(waveguide_supercell(cfg.lattice, cfg.waveguide), cfg.resolution, comm)
     prob = _problem(sc, pol, cfg.material.lam_hat, cfg.resolution.degree)
     shift = float(omega_hat_from_W(W)) ** 2
-    tol = 1e-4 * (gap.upper - gap.lower)
     guided = []  # per k_x: the guided W near the target
     for i, k in enumerate(kx):
         modes = np.sort(W_from_omega_hat(prob.solve((k, 0.0), args.n_modes, shift=shift)))
-        in_bulk = ((modes[:, None] >= lo_b[i][None] - tol)
-                   & (modes[:, None] <= hi_b[i][None] + tol)).any(axis=1)
-        ok = ~in_bulk & (modes > gap.lower) & (modes < gap.upper)
+        ok = guided_mask(modes[None], projected[i:i + 1], gap)[0]
         near = [float(m) for m in modes[ok] if abs(m - W) <= args.window]
         guided.append(near)
         if comm.rank == 0:
