@@ -205,6 +205,24 @@ def test_refined_models_follow_the_optimizers_resonance_not_the_nearest():
     assert _cavity_mode([leaky], W, like) is None
 
 
+def test_a_sweep_resolves_a_mode_sharper_than_the_default_max_q():
+    # Fig. 8 H = 3a (Q 8.1e6) and the paper's Fig. 11 (1.6e6): the convergence sweep's
+    # max_q follows the sharpest cavity mode in its window, not the default 1e6
+    from types import SimpleNamespace
+
+    from pncdolfinx.optimize.convergence import _max_q
+    from pncdolfinx.params import Sweep
+
+    def mode(W, Q):
+        return SimpleNamespace(W=complex(W, W / (2 * Q)), Q=Q)
+
+    lo, hi = 0.6262, 0.6264
+    assert _max_q([mode(0.6263, 5e4)], lo, hi) == Sweep.max_q
+    assert _max_q([mode(0.6263, 8.1e6), mode(0.6263, 3e5)], lo, hi) == pytest.approx(8.1e7)
+    assert _max_q([mode(0.70, 8.1e6)], lo, hi) == Sweep.max_q  # outside the window
+    assert _max_q([mode(0.6263, float("inf"))], lo, hi) == Sweep.max_q  # a real eigenvalue
+
+
 def test_a_distorted_line_is_flagged_in_the_summary_and_refresh_rebuilds_it(tmp_path):
     # Fig. 3a: two overlapping dips; the FWHM of the one on the cavity mode spans both
     # (Q 1.6e3) while its eigenfrequency's Q is 8.0e3. The spectrum's Q agreement flags

@@ -245,6 +245,18 @@ def _field(glued, layout, summary: dict, opt, out: Path) -> None:
                title=f"{opt.polarization} |u| at W = {W:.7f} (optimizer's model)")
 
 
+def _max_q(modes, lo: float, hi: float) -> float:
+    """The sweep's ``max_q``: the default, raised to 10 x the sharpest cavity mode in [lo, hi].
+
+    A design whose mode is sharper than the default 1e6 (the paper's Fig. 11 reports
+    1.6e6) would otherwise have its line reported unresolved instead of measured.
+    """
+    from pncdolfinx.params import Sweep
+
+    q = [m.Q for m in modes if lo <= m.W.real <= hi and np.isfinite(m.Q)]
+    return max([Sweep.max_q, *(10.0 * x for x in q)])
+
+
 def _sweep(model, cfg, opt, folder, say, n_points, max_solves, t0, like=None) -> dict:
     """Mode, then a sweep around it and the target: the summary of one model."""
     from pncdolfinx.params import Sweep
@@ -263,7 +275,7 @@ def _sweep(model, cfg, opt, folder, say, n_points, max_solves, t0, like=None) ->
     say(f"sweeping {lo:.7f} .. {hi:.7f} ({model.dofs} dofs)"
         + (f": cavity mode at {mode.W.real:.7f}, Q {mode.Q:.4g}" if mode else ": no mode"))
     sweep = Sweep(polarization=opt.polarization, W_min=lo, W_max=hi, n_points=n_points,
-                  max_solves=max_solves)
+                  max_solves=max_solves, max_q=_max_q(modes, lo, hi))
     spec = compute_spectrum(cfg, sweep, comm=model.comm, model=model, outdir=folder,
                             progress=say, extra_W=extra)
     if model.comm.rank == 0:
