@@ -445,6 +445,21 @@ def test_a_damaged_evaluation_log_is_reported_and_resumed_exactly(tmp_path):
     assert resumed.history == ref.history
     warn = [s for s in said if s.startswith("warning:")]
     assert len(warn) == 1 and "2 damaged line(s)" in warn[0] and "line 3, 5" in warn[0]
+    # the minutes of a stage's set-up (condensations) are announced, not silent
+    assert any("setting up the evaluator" in s for s in said)
+    assert any("evaluator ready in" in s for s in said)
+
+
+def test_the_set_up_note_counts_cached_condensations():
+    from types import SimpleNamespace as NS
+
+    from pncdolfinx.optimize.run import _setup_note
+
+    cold, warm = NS(precompute_info={"cached": False}), NS(precompute_info={"cached": True})
+    assert _setup_note(NS(main=warm, sides=[cold, warm])) == \
+        " (2 of 3 condensation(s) from the cache)"
+    assert _setup_note(cold) == " (0 of 1 condensation(s) from the cache)"
+    assert _setup_note(NS()) == ""  # an evaluator without a precomputation
 
 
 @pytest.mark.mpi

@@ -288,6 +288,115 @@ def same_cavity(res: Path, fig: str, cases: list[tuple[str, str, str]]) -> tuple
     return numbers, table
 
 
+def _peak(spec: dict) -> dict | None:
+    """The highest peak of a saved spectrum, with its cavity mode's Q when one was found."""
+    peaks = [r for r in spec.get("resonances", []) if r["kind"] == "peak"]
+    if not peaks:
+        return None
+    pk = max(peaks, key=lambda r: r["efficiency"])
+    modes = [m for m in spec.get("modes", []) if m.get("Q")]
+    near = min(modes, key=lambda m: abs(m["W0"] - pk["W0"]), default=None)
+    q_eigen = near["Q"] if near and abs(near["W0"] - pk["W0"]) < pk["fwhm"] else None
+    return {"W0": pk["W0"], "efficiency": pk["efficiency"], "Q": pk["Q"], "Q_eigen": q_eigen}
+
+
+def raising(res: Path) -> tuple[dict, str] | None:
+    """Fig. 16: raising filters with the Fig. 3b cavity, one cavity at D = a..4a, two at D = 2a.
+
+    The raised power is the lower guide's right port over the incident power; each row is
+    the spectrum's highest peak (none: no raising filter) and the largest T in the window.
+    """
+    cases = [("one cavity, D = a", "fig16a_d1", "no filter"),
+             ("one cavity, D = 2a", "fig16a_d2", ""),
+             ("one cavity, D = 3a", "fig16a_d3", "peak 0.6262981, Q 60,655, raising 93.9%"),
+             ("one cavity, D = 4a", "fig16a_d4", "peak 0.6262959"),
+             ("two cavities, D = 2a, W = 4a", "fig16b", "peak 0.6263067, Q 5,301, raising 81.6%")]
+    rows, numbers = [], {}
+    for label, folder, paper in cases:
+        path = res / folder / "spectrum.json"
+        if not path.exists():
+            rows.append(f"| {label} | {paper} | not run | | | | |")
+            continue
+        spec = json.loads(path.read_text())
+        pk = _peak(spec)
+        t_max = float(np.max(spec["T"]))
+        numbers[label] = {"peak": pk, "T_max": t_max, "dofs": spec.get("dofs")}
+        rows.append(f"| {label} | {paper} | "
+                    + (f"{pk['W0']:.7f} | {100 * pk['efficiency']:.1f}% | {pk['Q']:,.0f} | "
+                       f"{_fmt(pk['Q_eigen'], ',.0f')} |" if pk else "no peak | | | |")
+                    + f" {t_max:.3g} |")
+    if not numbers:
+        return None
+    table = ("| case | paper | peak W0 | raised (P_drop / P_incident) | Q (FWHM) | Q (eigen) "
+             "| largest T in the window |\n|---|---|---|---|---|---|---|\n" + "\n".join(rows))
+    for label, folder, _ in cases:
+        pic = _png(res / folder / "spectrum.png", f"{folder}-spectrum.png")
+        if pic:
+            table += f"\n\n![{label}: spectrum]({pic})"
+    return numbers, table
+
+
+def splitter(res: Path) -> tuple[dict, str] | None:
+    """Fig. 17: the T-splitter with the Fig. 3b cavity at the junction and without one.
+
+    Per branch and in total (up + down, each over the straight input arm's incident power),
+    and 1 - R (the net input): their range over the paper's band 0.6304111-0.6365598.
+    """
+    band = (0.6304111, 0.6365598)
+    cases = [("with the Fig. 3b cavity", "fig17_cavity"), ("without a cavity", "fig17_empty")]
+    data, rows, numbers = {}, [], {}
+    for label, folder in cases:
+        path = res / folder / "spectrum.json"
+        if not path.exists():
+            continue
+        pts = sorted(json.loads(path.read_text())["points"], key=lambda p: p["W"])
+        W = np.array([p["W"] for p in pts])
+        up = np.array([p["P_up"] / p["P_in_ref"] for p in pts])
+        down = np.array([p["P_down"] / p["P_in_ref"] for p in pts])
+        net = np.array([p["P_in"] / p["P_in_ref"] for p in pts])
+        data[label] = (W, up, down, net)
+        inb = (W >= band[0]) & (W <= band[1])
+        tot = up + down
+        numbers[label] = {"band_total": [float(tot[inb].min()), float(tot[inb].max())],
+                          "band_up": [float(up[inb].min()), float(up[inb].max())],
+                          "band_net_input": [float(net[inb].min()), float(net[inb].max())],
+                          "max_total": float(tot.max()), "W_max_total": float(W[tot.argmax()]),
+                          "up_down_asymmetry": float(np.max(np.abs(up - down)))}
+        n = numbers[label]
+        rows.append(f"| {label} | {100 * n['band_up'][0]:.1f}-{100 * n['band_up'][1]:.1f}% | "
+                    f"{100 * n['band_total'][0]:.1f}-{100 * n['band_total'][1]:.1f}% | "
+                    f"{100 * n['band_net_input'][0]:.1f}-{100 * n['band_net_input'][1]:.1f}% | "
+                    f"{100 * n['max_total']:.1f}% at {n['W_max_total']:.4f} |")
+    if not data:
+        return None
+    table = ("| case | per branch (up) in 0.6304-0.6366 | total (up + down) | net input 1 - R "
+             "| largest total in the window |\n|---|---|---|---|---|\n"
+             "| paper, with the cavity | about 40% | about 80% | | |\n" + "\n".join(rows))
+    from pncdolfinx.viz import _pyplot
+
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 4))
+    ax.axvspan(*band, color="0.9", label="the paper's 80% band")
+    for (label, (W, up, down, net)), ls in zip(data.items(), ("-", "--"), strict=False):
+        ax.plot(W, up + down, ls, color="k", label=f"up + down, {label}")
+        ax.plot(W, up, ls, color="#1f77b4", lw=1, label=f"up, {label}")
+        ax.plot(W, net, ls, color="#d62728", lw=1, label=f"1 - R, {label}")
+    ax.set_xlabel("W")
+    ax.set_ylabel("power / incident power")
+    ax.set_ylim(0, None)
+    ax.legend(fontsize=7)
+    ax.set_title("Fig. 17: T-splitter (SH)", fontsize=9)
+    FIGS.mkdir(parents=True, exist_ok=True)
+    fig.savefig(FIGS / "fig17-spectrum.png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    table += "\n\n![T-splitter spectra](figures/paper/fig17-spectrum.png)"
+    for label, folder in cases:
+        pic = _png(res / folder / "field.png", f"{folder}-field.png")
+        if pic:
+            table += f"\n\n![{label}: field]({pic})"
+    return numbers, table
+
+
 def model_sizes(res: Path) -> tuple[dict, str] | None:
     """Fig. 4: the Fig. 3b cavity's mode on three model sizes, P2 and P3 (fig04_modes.py)."""
     path = res / "fig04" / "modes.json"
@@ -334,6 +443,8 @@ def main(argv=None) -> int:
         ("H = a", "fig08_h1", "resonance 0.626815"),
         ("H = 2a (Fig. 3b)", "fig03b", "0.6263142 (target)"),
         ("H = 3a", "fig08_h3", "resonance 0.6262974, Q 4,344,376")])
+    collected["fig16"] = raising(res)
+    collected["fig17"] = splitter(res)
     for fig, got in collected.items():
         if got is None:
             print(f"{fig}: no results under {res}, left as it is")

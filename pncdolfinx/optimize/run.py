@@ -281,6 +281,16 @@ def _split(comm, ranks_per_group: int):
     return comm.Split(color, comm.rank), color, comm.size // ranks_per_group
 
 
+def _setup_note(evaluator) -> str:
+    """", condensation cached" / "computed" of an evaluator and its sidebands, if known."""
+    parts = [evaluator, getattr(evaluator, "main", None), *getattr(evaluator, "sides", [])]
+    info = [p.precompute_info for p in parts if hasattr(p, "precompute_info")]
+    if not info:
+        return ""
+    cached = sum(bool(i.get("cached")) for i in info)
+    return f" ({cached} of {len(info)} condensation(s) from the cache)"
+
+
 def run_optimization(cfg, opt: Optimization, *, comm, outdir, evaluator_factory,
                      resume: bool = False, config_key: str = "", progress=None,
                      stop_after: int | None = None) -> OptimizationResult:
@@ -343,7 +353,15 @@ def run_optimization(cfg, opt: Optimization, *, comm, outdir, evaluator_factory,
     for stage, (N, generations) in enumerate(opt.stages()):
         if stage < stage0:
             continue
+        if progress:
+            progress(f"stage {stage + 1} ({N}x{N}): setting up the evaluator"
+                     + (" at W and its two sidebands" if opt.q_min else "")
+                     + " (reference solve, exterior, condensation: minutes when not cached)")
+        t_setup = time.perf_counter()
         evaluator = evaluator_factory(cfg, opt, group, N)
+        if progress:
+            progress(f"stage {stage + 1} ({N}x{N}): evaluator ready in "
+                     f"{time.perf_counter() - t_setup:.0f} s{_setup_note(evaluator)}")
         ga = None
         if comm.rank == 0:
 
