@@ -288,6 +288,53 @@ def same_cavity(res: Path, fig: str, cases: list[tuple[str, str, str]]) -> tuple
     return numbers, table
 
 
+def study(res: Path, fig: str, cases: list[tuple[str, str, str]]) -> tuple[dict, str] | None:
+    """Figs. 5, 7 and 10: one GA run per case, each reported on the optimizer's model.
+
+    ``cases``: (label, result folder under ``res``, the paper's words). Each row: the
+    generations run, the best fitness, and the dip of the optimizer's model's sweep
+    (``converge.py --models optimizer``) with its Q from the FWHM and the eigenfrequency.
+    """
+    rows, numbers = [], {}
+    for label, folder, paper in cases:
+        run = res / folder
+        if not (run / "result.json").exists():
+            rows.append(f"| {label} | {paper} | not run | | | | | |")
+            continue
+        result = json.loads((run / "result.json").read_text())
+        hist = json.loads((run / "history.json").read_text())
+        gens = [p["history"][-1]["generation"] + 1 for p in hist.get("previous", [])
+                if p["history"]]
+        gens.append(hist["history"][-1]["generation"] + 1 if hist["history"] else 0)
+        conv = run / "converge" / "converge.json"
+        model = json.loads(conv.read_text()).get("optimizer", {}) if conv.exists() else {}
+        d = model.get("dip")
+        numbers[label] = {"generations": gens, "fitness": result["best_fitness"],
+                          "evaluations": result["evaluations"], "optimizer": model}
+        design = np.load(run / "best_design.npz")["design"].astype(int)
+        FIGS.mkdir(parents=True, exist_ok=True)
+        np.savetxt(FIGS / f"{folder}-design.txt", design[::-1], fmt="%d")
+        rows.append(f"| {label} | {paper} | {' + '.join(map(str, gens))} | "
+                    f"{result['best_fitness']:.4g} | "
+                    + (f"{d['W0']:.7f} | {100 * d['efficiency']:.1f}% | "
+                       f"{d['Q_fwhm']:,.0f}{' (!)' if d.get('flagged') else ''} | "
+                       f"{_fmt(d.get('Q_eigen'), ',.0f')} |" if d else
+                       ("no dip | | | |" if model else "not solved | | | |")))
+    if not numbers:
+        return None
+    table = ("| case | paper | generations | best fitness | dip W0 | drop | Q (FWHM) "
+             "| Q (eigen) |\n|---|---|---|---|---|---|---|---|\n" + "\n".join(rows))
+    for label, folder, _ in cases:
+        for src, name, alt in ((res / folder / "best_design.png", f"{folder}-design.png",
+                                "design"),
+                               (res / folder / "converge" / "optimizer" / "spectrum.png",
+                                f"{folder}-spectrum.png", "spectrum")):
+            pic = _png(src, name)
+            if pic:
+                table += f"\n\n![{label}: {alt}]({pic})"
+    return numbers, table
+
+
 def _peak(spec: dict) -> dict | None:
     """The highest peak of a saved spectrum, with its cavity mode's Q when one was found."""
     peaks = [r for r in spec.get("resonances", []) if r["kind"] == "peak"]
@@ -315,20 +362,30 @@ def raising(res: Path) -> tuple[dict, str] | None:
     for label, folder, paper in cases:
         path = res / folder / "spectrum.json"
         if not path.exists():
-            rows.append(f"| {label} | {paper} | not run | | | | |")
+            rows.append(f"| {label} | {paper} | not run | | | | | |")
             continue
         spec = json.loads(path.read_text())
         pk = _peak(spec)
         t_max = float(np.max(spec["T"]))
-        numbers[label] = {"peak": pk, "T_max": t_max, "dofs": spec.get("dofs")}
+        split = None
+        if pk:  # where the power goes at the sample nearest the peak
+            p = min(spec["points"], key=lambda p: abs(p["W"] - pk["W0"]))
+            ref = p["P_in_ref"]
+            split = {"reflected": 1 - p["P_in"] / ref, "through": p["P_out"] / ref,
+                     "drop": p["P_drop"] / ref, "back": p["P_back"] / ref, "W": p["W"]}
+        numbers[label] = {"peak": pk, "T_max": t_max, "dofs": spec.get("dofs"),
+                          "split": split}
         rows.append(f"| {label} | {paper} | "
                     + (f"{pk['W0']:.7f} | {100 * pk['efficiency']:.1f}% | {pk['Q']:,.0f} | "
-                       f"{_fmt(pk['Q_eigen'], ',.0f')} |" if pk else "no peak | | | |")
+                       f"{_fmt(pk['Q_eigen'], ',.0f')} | " + " / ".join(
+                           f"{100 * split[k]:.1f}" for k in ("reflected", "through", "back"))
+                       + " |" if pk else "no peak | | | | |")
                     + f" {t_max:.3g} |")
     if not numbers:
         return None
     table = ("| case | paper | peak W0 | raised (P_drop / P_incident) | Q (FWHM) | Q (eigen) "
-             "| largest T in the window |\n|---|---|---|---|---|---|---|\n" + "\n".join(rows))
+             "| at the peak: reflected / through / back (%) | largest T in the window |\n"
+             "|---|---|---|---|---|---|---|---|\n" + "\n".join(rows))
     for label, folder, _ in cases:
         pic = _png(res / folder / "spectrum.png", f"{folder}-spectrum.png")
         if pic:
@@ -343,7 +400,8 @@ def splitter(res: Path) -> tuple[dict, str] | None:
     and 1 - R (the net input): their range over the paper's band 0.6304111-0.6365598.
     """
     band = (0.6304111, 0.6365598)
-    cases = [("with the Fig. 3b cavity", "fig17_cavity"), ("without a cavity", "fig17_empty")]
+    cases = [("with the Fig. 3b cavity", "fig17_cavity"), ("without a cavity", "fig17_empty"),
+             ("with the filled cell", "fig17_filled")]
     data, rows, numbers = {}, [], {}
     for label, folder in cases:
         path = res / folder / "spectrum.json"
@@ -363,10 +421,13 @@ def splitter(res: Path) -> tuple[dict, str] | None:
                           "max_total": float(tot.max()), "W_max_total": float(W[tot.argmax()]),
                           "up_down_asymmetry": float(np.max(np.abs(up - down)))}
         n = numbers[label]
-        rows.append(f"| {label} | {100 * n['band_up'][0]:.1f}-{100 * n['band_up'][1]:.1f}% | "
-                    f"{100 * n['band_total'][0]:.1f}-{100 * n['band_total'][1]:.1f}% | "
-                    f"{100 * n['band_net_input'][0]:.1f}-{100 * n['band_net_input'][1]:.1f}% | "
-                    f"{100 * n['max_total']:.1f}% at {n['W_max_total']:.4f} |")
+
+        def pct(lo_hi):
+            return "-".join(f"{100 * x:.2g}" for x in lo_hi) + "%"
+
+        rows.append(f"| {label} | {pct(n['band_up'])} | {pct(n['band_total'])} | "
+                    f"{pct(n['band_net_input'])} | "
+                    f"{100 * n['max_total']:.3g}% at {n['W_max_total']:.4f} |")
     if not data:
         return None
     table = ("| case | per branch (up) in 0.6304-0.6366 | total (up + down) | net input 1 - R "
@@ -377,7 +438,7 @@ def splitter(res: Path) -> tuple[dict, str] | None:
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 4))
     ax.axvspan(*band, color="0.9", label="the paper's 80% band")
-    for (label, (W, up, down, net)), ls in zip(data.items(), ("-", "--"), strict=False):
+    for (label, (W, up, down, net)), ls in zip(data.items(), ("-", "--", ":"), strict=False):
         ax.plot(W, up + down, ls, color="k", label=f"up + down, {label}")
         ax.plot(W, up, ls, color="#1f77b4", lw=1, label=f"up, {label}")
         ax.plot(W, net, ls, color="#d62728", lw=1, label=f"1 - R, {label}")
@@ -443,6 +504,9 @@ def main(argv=None) -> int:
         ("H = a", "fig08_h1", "resonance 0.626815"),
         ("H = 2a (Fig. 3b)", "fig03b", "0.6263142 (target)"),
         ("H = 3a", "fig08_h3", "resonance 0.6262974, Q 4,344,376")])
+    collected["fig07"] = study(res, "fig07", [
+        ("H = 0", "fig07_h0", ""), ("H = a", "fig07_h1", "a broad drop"),
+        ("H = 2a", "fig07_h2", "the best Q"), ("H = 3a", "fig07_h3", "no filter")])
     collected["fig16"] = raising(res)
     collected["fig17"] = splitter(res)
     for fig, got in collected.items():
