@@ -282,7 +282,10 @@ def _split(comm, ranks_per_group: int):
 
 
 def _setup_note(evaluator) -> str:
-    """", condensation cached" / "computed" of an evaluator and its sidebands, if known."""
+    """How many of the evaluator's condensations came from the cache, for the progress line.
+
+    The sidebands' condensations count too; empty for an evaluator without any.
+    """
     parts = [evaluator, getattr(evaluator, "main", None), *getattr(evaluator, "sides", [])]
     info = [p.precompute_info for p in parts if hasattr(p, "precompute_info")]
     if not info:
@@ -353,13 +356,13 @@ def run_optimization(cfg, opt: Optimization, *, comm, outdir, evaluator_factory,
     for stage, (N, generations) in enumerate(opt.stages()):
         if stage < stage0:
             continue
-        if progress:
+        if progress and comm.rank == 0:
             progress(f"stage {stage + 1} ({N}x{N}): setting up the evaluator"
                      + (" at W and its two sidebands" if opt.q_min else "")
                      + " (reference solve, exterior, condensation: minutes when not cached)")
         t_setup = time.perf_counter()
         evaluator = evaluator_factory(cfg, opt, group, N)
-        if progress:
+        if progress and comm.rank == 0:
             progress(f"stage {stage + 1} ({N}x{N}): evaluator ready in "
                      f"{time.perf_counter() - t_setup:.0f} s{_setup_note(evaluator)}")
         ga = None
