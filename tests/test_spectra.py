@@ -30,6 +30,18 @@ def test_peak_is_a_raising_resonance():
     assert r.fwhm == pytest.approx(0.01, rel=1e-2)
 
 
+def test_between_two_raising_peaks_there_is_no_drop():
+    # Fig. 16b: two supermodes raise 25% each and the raise spectrum falls back to 0
+    # between them; that gap is not a dip with a "100% drop"
+    W = np.linspace(0.6259, 0.6262, 601)
+    peak = lambda W0: 0.25 / (1 + ((W - W0) / 1e-6) ** 2)  # noqa: E731
+    rs = find_resonances(W, peak(0.6260323) + peak(0.6261189))
+    assert [r.kind for r in rs] == ["peak", "peak"]
+    # a drop line on a broad dip's flank (Fig. 3c: R_A beside R_B) is still found
+    T = lorentz_dip(W, 0.62605, 3e-5, depth=0.3) * lorentz_dip(W, 0.62610, 2e-6, depth=0.99)
+    assert len([r for r in find_resonances(W, T) if r.kind == "dip"]) == 2
+
+
 def test_adaptive_refinement_converges_to_q():
     W0, gamma = 0.6263, 0.6263 / 2e5  # Q = 2e5
     W = np.linspace(0.62, 0.63, 21)

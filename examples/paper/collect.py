@@ -419,20 +419,25 @@ def splitter(res: Path) -> tuple[dict, str] | None:
                           "band_up": [float(up[inb].min()), float(up[inb].max())],
                           "band_net_input": [float(net[inb].min()), float(net[inb].max())],
                           "max_total": float(tot.max()), "W_max_total": float(W[tot.argmax()]),
+                          "max_net_input": float(net.max()),
+                          "W_max_net_input": float(W[net.argmax()]),
                           "up_down_asymmetry": float(np.max(np.abs(up - down)))}
         n = numbers[label]
 
         def pct(lo_hi):
             return "-".join(f"{100 * x:.2g}" for x in lo_hi) + "%"
 
-        rows.append(f"| {label} | {pct(n['band_up'])} | {pct(n['band_total'])} | "
-                    f"{pct(n['band_net_input'])} | "
-                    f"{100 * n['max_total']:.3g}% at {n['W_max_total']:.4f} |")
+        rows.append(f"| {label} | {pct(n['band_net_input'])} | "
+                    f"{pct([x / 2 for x in n['band_net_input']])} | {pct(n['band_up'])} | "
+                    f"{pct(n['band_total'])} | {100 * n['max_net_input']:.3g}% at "
+                    f"{n['W_max_net_input']:.4f} |")
     if not data:
         return None
-    table = ("| case | per branch (up) in 0.6304-0.6366 | total (up + down) | net input 1 - R "
-             "| largest total in the window |\n|---|---|---|---|---|\n"
-             "| paper, with the cavity | about 40% | about 80% | | |\n" + "\n".join(rows))
+    table = ("Over the paper's band, W = 0.6304-0.6366 (range of the samples in it):\n\n"
+             "| case | into the branches, 1 - R | per branch "
+             "(half: up = down) | strip line, up | strip lines, up + down | largest 1 - R in "
+             "the window |\n|---|---|---|---|---|---|\n"
+             "| paper, with the cavity | about 80% | about 40% | | | |\n" + "\n".join(rows))
     from pncdolfinx.viz import _pyplot
 
     plt = _pyplot()

@@ -53,7 +53,8 @@ def find_resonances(W, T, *, prominence: float = 0.05) -> list[Resonance]:
         prominence: smallest depth/height (in T) that counts as a resonance.
 
     Returns:
-        The resonances sorted by W.
+        The resonances sorted by W; peaks only when T is below 1/2 at both ends of the
+        window (a raise spectrum, whose background is T = 0: no line drops anything there).
     """
     W, T = np.asarray(W, dtype=float), np.asarray(T, dtype=float)
     if W.ndim != 1 or W.shape != T.shape:
@@ -63,7 +64,11 @@ def find_resonances(W, T, *, prominence: float = 0.05) -> list[Resonance]:
     if np.any(np.diff(W) <= 0):
         raise ValueError("W must be strictly increasing")
     out = []
-    for kind, y in (("dip", -T), ("peak", T)):
+    # a raise spectrum (a raising filter's drop port) has the background T ~ 0 at the
+    # window's ends; where it falls back to 0 between two peaks is no drop line, and
+    # "1 - T" there would read as a 100% drop
+    kinds = (("dip", -T), ("peak", T)) if max(T[0], T[-1]) >= 0.5 else (("peak", T),)
+    for kind, y in kinds:
         pk, props = find_peaks(y, prominence=prominence)
         for p, prom in zip(pk, props["prominences"], strict=True):
             base = y[p] - prom
