@@ -373,8 +373,10 @@ def raising(res: Path) -> tuple[dict, str] | None:
             ref = p["P_in_ref"]
             split = {"reflected": 1 - p["P_in"] / ref, "through": p["P_out"] / ref,
                      "drop": p["P_drop"] / ref, "back": p["P_back"] / ref, "W": p["W"]}
+        others = [r for r in spec.get("resonances", []) if r["kind"] == "peak"
+                  and pk and r["W0"] != pk["W0"]]
         numbers[label] = {"peak": pk, "T_max": t_max, "dofs": spec.get("dofs"),
-                          "split": split}
+                          "split": split, "other_peaks": others}
         rows.append(f"| {label} | {paper} | "
                     + (f"{pk['W0']:.7f} | {100 * pk['efficiency']:.1f}% | {pk['Q']:,.0f} | "
                        f"{_fmt(pk['Q_eigen'], ',.0f')} | " + " / ".join(
@@ -386,11 +388,28 @@ def raising(res: Path) -> tuple[dict, str] | None:
     table = ("| case | paper | peak W0 | raised (P_drop / P_incident) | Q (FWHM) | Q (eigen) "
              "| at the peak: reflected / through / back (%) | largest T in the window |\n"
              "|---|---|---|---|---|---|---|---|\n" + "\n".join(rows))
+    for label, n in numbers.items():
+        if n["other_peaks"]:
+            table += (f"\n\n{label}: also " + "; ".join(
+                f"a peak at {r['W0']:.7f} (raised {100 * r['efficiency']:.1f}%, Q "
+                f"{r['Q']:,.0f})" for r in n["other_peaks"]) + ".")
     for label, folder, _ in cases:
         pic = _png(res / folder / "spectrum.png", f"{folder}-spectrum.png")
         if pic:
             table += f"\n\n![{label}: spectrum]({pic})"
     return numbers, table
+
+
+def _run_around(W, mask, i: int) -> list[float] | None:
+    """[first, last] W of the unbroken run of True samples in ``mask`` that holds sample i."""
+    if not mask[i]:
+        return None
+    lo, hi = i, i
+    while lo > 0 and mask[lo - 1]:
+        lo -= 1
+    while hi < len(W) - 1 and mask[hi + 1]:
+        hi += 1
+    return [float(W[lo]), float(W[hi])]
 
 
 def splitter(res: Path) -> tuple[dict, str] | None:
@@ -419,6 +438,7 @@ def splitter(res: Path) -> tuple[dict, str] | None:
                           "band_up": [float(up[inb].min()), float(up[inb].max())],
                           "band_net_input": [float(net[inb].min()), float(net[inb].max())],
                           "max_total": float(tot.max()), "W_max_total": float(W[tot.argmax()]),
+                          "band_80": _run_around(W, net >= 0.8, int(net.argmax())),
                           "max_net_input": float(net.max()),
                           "W_max_net_input": float(W[net.argmax()]),
                           "up_down_asymmetry": float(np.max(np.abs(up - down)))}
@@ -430,27 +450,31 @@ def splitter(res: Path) -> tuple[dict, str] | None:
         rows.append(f"| {label} | {pct(n['band_net_input'])} | "
                     f"{pct([x / 2 for x in n['band_net_input']])} | {pct(n['band_up'])} | "
                     f"{pct(n['band_total'])} | {100 * n['max_net_input']:.3g}% at "
-                    f"{n['W_max_net_input']:.4f} |")
+                    f"{n['W_max_net_input']:.4f} | "
+                    + (f"{n['band_80'][0]:.4f}-{n['band_80'][1]:.4f}" if n["band_80"] else "none")
+                    + " |")
     if not data:
         return None
     table = ("Over the paper's band, W = 0.6304-0.6366 (range of the samples in it):\n\n"
              "| case | into the branches, 1 - R | per branch "
              "(half: up = down) | strip line, up | strip lines, up + down | largest 1 - R in "
-             "the window |\n|---|---|---|---|---|---|\n"
-             "| paper, with the cavity | about 80% | about 40% | | | |\n" + "\n".join(rows))
+             "the window | 1 - R >= 80% (samples around its largest) |\n"
+             "|---|---|---|---|---|---|---|\n"
+             "| paper, with the cavity | about 80% | about 40% | | | | 0.6304-0.6366 |\n"
+             + "\n".join(rows))
     from pncdolfinx.viz import _pyplot
 
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 4))
     ax.axvspan(*band, color="0.9", label="the paper's 80% band")
-    for (label, (W, up, down, net)), ls in zip(data.items(), ("-", "--", ":"), strict=False):
-        ax.plot(W, up + down, ls, color="k", label=f"up + down, {label}")
-        ax.plot(W, up, ls, color="#1f77b4", lw=1, label=f"up, {label}")
-        ax.plot(W, net, ls, color="#d62728", lw=1, label=f"1 - R, {label}")
+    for (label, (W, up, _down, net)), color in zip(
+            data.items(), ("#d62728", "k", "#1f77b4"), strict=False):
+        ax.plot(W, net, "-", color=color, lw=1.6, label=f"into the branches (1 - R), {label}")
+        ax.plot(W, up, ":", color=color, lw=1, label=f"strip line, up, {label}")
     ax.set_xlabel("W")
     ax.set_ylabel("power / incident power")
     ax.set_ylim(0, None)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2)
     ax.set_title("Fig. 17: T-splitter (SH)", fontsize=9)
     FIGS.mkdir(parents=True, exist_ok=True)
     fig.savefig(FIGS / "fig17-spectrum.png", dpi=110, bbox_inches="tight")
