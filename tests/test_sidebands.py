@@ -181,6 +181,32 @@ def test_converge_script_on_two_ranks(tmp_path):
                                                                                   rel=0.05)
 
 
+def test_converge_script_refuses_the_optimizers_model_alone_on_two_ranks(tmp_path):
+    """It hung at exit that way (PETSc's clean-up, after rank-0-only work): a clear refusal."""
+    import os
+    import subprocess
+    import sys
+
+    from conftest import ROOT, mpiexec, tiny_optimize_toml
+
+    exe = mpiexec()
+    if exe is None:
+        pytest.skip("mpiexec not found")
+    cfg = tmp_path / "t.toml"
+    cfg.write_text(tiny_optimize_toml(6, "W = 0.596\nN = 6\nrefine_generations = 0\n"))
+    res = tmp_path / "res"
+    res.mkdir()
+    np.savez(res / "best_design.npz", design=np.ones((6, 6), dtype=np.int8), fitness=0.9)
+    env = dict(os.environ, PNC_MESH_CACHE=str(tmp_path / "c"), OMP_NUM_THREADS="1")
+    proc = subprocess.run([exe, "-n", "2", sys.executable,
+                           str(ROOT / "examples" / "paper" / "converge.py"), str(cfg), str(res),
+                           "--models", "optimizer"],
+                          capture_output=True, text=True, timeout=300, env=env)
+    assert proc.returncode == 2, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert "runs on one rank" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (res / "converge").exists()
+
+
 def test_refined_models_follow_the_optimizers_resonance_not_the_nearest():
     # Fig. 3c: on the remeshed device a broad mode (R_B, Q 2.7e3) lies nearer the target
     # than the sharp one the optimizer made (R_A, Q 5.8e4); the refined model must be

@@ -70,6 +70,15 @@ def main(argv=None) -> int:
     bad = [m for m in models if m not in MODELS]
     if bad:
         p.error(f"unknown model(s) {', '.join(bad)}: choose from {', '.join(MODELS)}")
+    if models == ["optimizer"] and comm.size > 1:
+        # the optimizer's model is solved on rank 0 alone; on its own, under mpiexec, the
+        # ranks then left PETSc in different states and hung in its clean-up at exit,
+        # after the results were written (with a remeshed model after it they do not)
+        if comm.rank == 0:
+            print("error: --models optimizer runs on one rank (rank 0 does all its work): "
+                  "run it without mpiexec, or together with a remeshed model",
+                  file=sys.stderr)
+        return 2
     cache = args.cache or os.environ.get("PNC_MESH_CACHE")
 
     def say(msg):
