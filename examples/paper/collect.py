@@ -93,6 +93,19 @@ def bands(res: Path) -> tuple[dict, str] | None:
     return numbers, table
 
 
+def _ga_run(run: Path, name: str) -> tuple[dict, list[int]]:
+    """A GA run's result.json and generations per stage; its design to <name>-design.txt."""
+    result = json.loads((run / "result.json").read_text())
+    design = np.load(run / "best_design.npz")["design"].astype(int)
+    FIGS.mkdir(parents=True, exist_ok=True)
+    np.savetxt(FIGS / f"{name}-design.txt", design[::-1], fmt="%d")  # top row first
+    hist = json.loads((run / "history.json").read_text())
+    gens = [p["history"][-1]["generation"] + 1 for p in hist.get("previous", [])
+            if p["history"]]
+    gens.append(hist["history"][-1]["generation"] + 1 if hist["history"] else 0)
+    return result, gens
+
+
 def optimized(res: Path, fig: str, before: dict | None = None) -> tuple[dict, str] | None:
     """Figs. 3 and 9: the GA run, and the resonance on every model of the design.
 
@@ -103,14 +116,7 @@ def optimized(res: Path, fig: str, before: dict | None = None) -> tuple[dict, st
     run = res / fig
     conv = run / "converge" / "converge.json"
     if (run / "result.json").exists():
-        result = json.loads((run / "result.json").read_text())
-        design = np.load(run / "best_design.npz")["design"].astype(int)
-        FIGS.mkdir(parents=True, exist_ok=True)
-        np.savetxt(FIGS / f"{fig}-design.txt", design[::-1], fmt="%d")  # top row first
-        hist = json.loads((run / "history.json").read_text())
-        gens = [p["history"][-1]["generation"] + 1 for p in hist.get("previous", [])
-                if p["history"]]
-        gens.append(hist["history"][-1]["generation"] + 1 if hist["history"] else 0)
+        result, gens = _ga_run(run, fig)
         numbers = {"target": PAPER[fig]["W"], "fitness": result["best_fitness"],
                    "evaluations": result["evaluations"], "generations": gens,
                    "N": result["N"], "design": f"figures/paper/{fig}-design.txt"}
@@ -288,7 +294,7 @@ def same_cavity(res: Path, fig: str, cases: list[tuple[str, str, str]]) -> tuple
     return numbers, table
 
 
-def study(res: Path, fig: str, cases: list[tuple[str, str, str]]) -> tuple[dict, str] | None:
+def study(res: Path, cases: list[tuple[str, str, str]]) -> tuple[dict, str] | None:
     """Figs. 5, 7 and 10: one GA run per case, each reported on the optimizer's model.
 
     ``cases``: (label, result folder under ``res``, the paper's words). Each row: the
@@ -301,19 +307,12 @@ def study(res: Path, fig: str, cases: list[tuple[str, str, str]]) -> tuple[dict,
         if not (run / "result.json").exists():
             rows.append(f"| {label} | {paper} | not run | | | | | |")
             continue
-        result = json.loads((run / "result.json").read_text())
-        hist = json.loads((run / "history.json").read_text())
-        gens = [p["history"][-1]["generation"] + 1 for p in hist.get("previous", [])
-                if p["history"]]
-        gens.append(hist["history"][-1]["generation"] + 1 if hist["history"] else 0)
+        result, gens = _ga_run(run, folder)
         conv = run / "converge" / "converge.json"
         model = json.loads(conv.read_text()).get("optimizer", {}) if conv.exists() else {}
         d = model.get("dip")
         numbers[label] = {"generations": gens, "fitness": result["best_fitness"],
                           "evaluations": result["evaluations"], "optimizer": model}
-        design = np.load(run / "best_design.npz")["design"].astype(int)
-        FIGS.mkdir(parents=True, exist_ok=True)
-        np.savetxt(FIGS / f"{folder}-design.txt", design[::-1], fmt="%d")
         rows.append(f"| {label} | {paper} | {' + '.join(map(str, gens))} | "
                     f"{result['best_fitness']:.4g} | "
                     + (f"{d['W0']:.7f} | {100 * d['efficiency']:.1f}% | "
@@ -412,6 +411,11 @@ def _run_around(W, mask, i: int) -> list[float] | None:
     return [float(W[lo]), float(W[hi])]
 
 
+def _pct(lo_hi) -> str:
+    """A [low, high] fraction as "a-b%" (two significant digits)."""
+    return "-".join(f"{100 * x:.2g}" for x in lo_hi) + "%"
+
+
 def splitter(res: Path) -> tuple[dict, str] | None:
     """Fig. 17: the T-splitter with the Fig. 3b cavity at the junction and without one.
 
@@ -443,13 +447,9 @@ def splitter(res: Path) -> tuple[dict, str] | None:
                           "W_max_net_input": float(W[net.argmax()]),
                           "up_down_asymmetry": float(np.max(np.abs(up - down)))}
         n = numbers[label]
-
-        def pct(lo_hi):
-            return "-".join(f"{100 * x:.2g}" for x in lo_hi) + "%"
-
-        rows.append(f"| {label} | {pct(n['band_net_input'])} | "
-                    f"{pct([x / 2 for x in n['band_net_input']])} | {pct(n['band_up'])} | "
-                    f"{pct(n['band_total'])} | {100 * n['max_net_input']:.3g}% at "
+        rows.append(f"| {label} | {_pct(n['band_net_input'])} | "
+                    f"{_pct([x / 2 for x in n['band_net_input']])} | {_pct(n['band_up'])} | "
+                    f"{_pct(n['band_total'])} | {100 * n['max_net_input']:.3g}% at "
                     f"{n['W_max_net_input']:.4f} | "
                     + (f"{n['band_80'][0]:.4f}-{n['band_80'][1]:.4f}" if n["band_80"] else "none")
                     + " |")
@@ -533,7 +533,7 @@ def main(argv=None) -> int:
         ("H = a", "fig08_h1", "resonance 0.626815"),
         ("H = 2a (Fig. 3b)", "fig03b", "0.6263142 (target)"),
         ("H = 3a", "fig08_h3", "resonance 0.6262974, Q 4,344,376")])
-    collected["fig07"] = study(res, "fig07", [
+    collected["fig07"] = study(res, [
         ("H = 0", "fig07_h0", ""), ("H = a", "fig07_h1", "a broad drop"),
         ("H = 2a", "fig07_h2", "the best Q"), ("H = 3a", "fig07_h3", "no filter")])
     collected["fig16"] = raising(res)
