@@ -149,12 +149,9 @@ def test_convergence_of_a_design_over_models(tmp_path):
     assert again == out and all("done before" in m for m in said)
 
 
-@pytest.mark.mpi
-@pytest.mark.slow
-def test_converge_script_on_two_ranks(tmp_path):
-    """examples/paper/converge.py under mpiexec -n 2 with a cold cache: the optimizer's model
-    is built on rank 0 alone, so PETSc must be up on every rank before (it hung there)."""
-    import json
+def _converge_on_two_ranks(tmp_path, *args, timeout: float):
+    """examples/paper/converge.py under mpiexec -n 2, cold cache, on the filled cell of the
+    tiny drop filter: (the finished process, its results folder)."""
     import os
     import subprocess
     import sys
@@ -172,8 +169,19 @@ def test_converge_script_on_two_ranks(tmp_path):
     env = dict(os.environ, PNC_MESH_CACHE=str(tmp_path / "c"), OMP_NUM_THREADS="1")
     proc = subprocess.run([exe, "-n", "2", sys.executable,
                            str(ROOT / "examples" / "paper" / "converge.py"), str(cfg), str(res),
-                           "--models", "optimizer,remeshed", "--max-solves", "16"],
-                          capture_output=True, text=True, timeout=900, env=env)
+                           *args], capture_output=True, text=True, timeout=timeout, env=env)
+    return proc, res
+
+
+@pytest.mark.mpi
+@pytest.mark.slow
+def test_converge_script_on_two_ranks(tmp_path):
+    """examples/paper/converge.py under mpiexec -n 2 with a cold cache: the optimizer's model
+    is built on rank 0 alone, so PETSc must be up on every rank before (it hung there)."""
+    import json
+
+    proc, res = _converge_on_two_ranks(tmp_path, "--models", "optimizer,remeshed",
+                                       "--max-solves", "16", timeout=900)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     out = json.loads((res / "converge" / "converge.json").read_text())
     a, b = out["optimizer"]["mode"], out["remeshed"]["mode"]
@@ -181,27 +189,10 @@ def test_converge_script_on_two_ranks(tmp_path):
                                                                                   rel=0.05)
 
 
+@pytest.mark.mpi
 def test_converge_script_refuses_the_optimizers_model_alone_on_two_ranks(tmp_path):
     """It hung at exit that way (PETSc's clean-up, after rank-0-only work): a clear refusal."""
-    import os
-    import subprocess
-    import sys
-
-    from conftest import ROOT, mpiexec, tiny_optimize_toml
-
-    exe = mpiexec()
-    if exe is None:
-        pytest.skip("mpiexec not found")
-    cfg = tmp_path / "t.toml"
-    cfg.write_text(tiny_optimize_toml(6, "W = 0.596\nN = 6\nrefine_generations = 0\n"))
-    res = tmp_path / "res"
-    res.mkdir()
-    np.savez(res / "best_design.npz", design=np.ones((6, 6), dtype=np.int8), fitness=0.9)
-    env = dict(os.environ, PNC_MESH_CACHE=str(tmp_path / "c"), OMP_NUM_THREADS="1")
-    proc = subprocess.run([exe, "-n", "2", sys.executable,
-                           str(ROOT / "examples" / "paper" / "converge.py"), str(cfg), str(res),
-                           "--models", "optimizer"],
-                          capture_output=True, text=True, timeout=300, env=env)
+    proc, res = _converge_on_two_ranks(tmp_path, "--models", "optimizer", timeout=300)
     assert proc.returncode == 2, proc.stdout[-2000:] + proc.stderr[-2000:]
     assert "runs on one rank" in proc.stderr and "Traceback" not in proc.stderr
     assert not (res / "converge").exists()
