@@ -453,6 +453,9 @@ class Sweep:
         force: line-source amplitude.
         check_W: frequencies for ``--check-pml`` (empty: the paper's targets).
         eigen: also compute the complex eigenfrequency (and its Q) of every resonance.
+        eigen_targets: more centres for the search of cavity modes in the window (besides
+            its middle and the resonances seen): a wide window holding several narrow lines
+            far apart, e.g. the two cavities of a hetero-structure (Fig. 15).
     """
 
     polarization: str = "sh"
@@ -466,9 +469,11 @@ class Sweep:
     force: float = 1.0
     check_W: tuple[float, ...] = ()
     eigen: bool = True
+    eigen_targets: tuple[float, ...] = ()
 
     def __post_init__(self):
         object.__setattr__(self, "check_W", tuple(self.check_W))
+        object.__setattr__(self, "eigen_targets", tuple(self.eigen_targets))
         _check("Sweep", "polarization", self.polarization, self.polarization in _POLARIZATIONS,
                f"choose from {', '.join(_POLARIZATIONS)}")
         for name in ("W_min", "W_max", "max_q", "force"):
@@ -484,6 +489,9 @@ class Sweep:
                _finite(self.prominence) and 0 < self.prominence < 1, "must lie in (0, 1)")
         _check("Sweep", "check_W", self.check_W,
                all(_finite(w) and w > 0 for w in self.check_W), "frequencies must be > 0")
+        _check("Sweep", "eigen_targets", self.eigen_targets,
+               all(_finite(w) and self.W_min <= w <= self.W_max for w in self.eigen_targets),
+               f"must lie in the range [{self.W_min}, {self.W_max}]")
 
 
 # --------------------------------------------------------------------------- modes

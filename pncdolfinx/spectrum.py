@@ -242,6 +242,7 @@ class Spectrum:
     R: np.ndarray | None = None
     poles: list[dict] = field(default_factory=list)
     modes: list[dict] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict:
         """JSON-ready dict (the layout of ``spectrum.json``)."""
@@ -255,6 +256,7 @@ class Spectrum:
                 "R": self.R.tolist() if self.R is not None else None,
                 "poles": self.poles,
                 "modes": self.modes,
+                "warnings": self.warnings,
                 "definitions": {"T": "Phi_out(device) / Phi_out(reference lattice cell)",
                                 "R": "1 - Phi_in(device) / Phi_in(reference): the power "
                                      "reflected back through the input port",
@@ -305,6 +307,29 @@ def _assemble(points: list[dict], polarization: str, sweep: Sweep, dofs: int,
     if estimates:  # Fano and rational fits: only for the spectrum that is returned
         spec.q_estimates = [_spectral_estimates(spec, r, curve) for r in res]
     return spec
+
+
+#: T above 1 by more than this is not a transmission (energy conservation: T <= 1 + the
+#: flux lines' discretization error, below 1% on every device family, docs/devices.md).
+T_EXCESS = 0.05
+
+
+def excess_transmission(W: np.ndarray, T: np.ndarray, tol: float = T_EXCESS) -> str | None:
+    """A warning when T exceeds 1 + ``tol`` somewhere, naming where; else ``None``.
+
+    T normalizes the output by the reference guide's. Where the reference carries almost
+    nothing (outside its guided band, or a reference guide with a stop band), the ratio is
+    meaningless, and energy conservation is the check that says so.
+    """
+    W, T = np.asarray(W, dtype=float), np.asarray(T, dtype=float)
+    bad = np.isfinite(T) & (T > 1.0 + tol)
+    if not bad.any():
+        return None
+    k = int(np.argmax(np.where(bad, T, -np.inf)))
+    return (f"T exceeds 1 at {int(bad.sum())} of {len(T)} frequencies in "
+            f"[{W[bad].min():.7f}, {W[bad].max():.7f}] (T = {T[k]:.4g} at W = {W[k]:.7f}): "
+            "the reference guide carries little power there (outside its guided band?), "
+            "so T is not a transmission; narrow the range")
 
 
 def _spectral_estimates(spec: Spectrum, r: Resonance, curve: np.ndarray) -> dict:
@@ -380,9 +405,10 @@ def eigen_seeds(model, sweep: Sweep, resonances, *, nev: int = 4,
                 min_fraction: float = 0.1, too_sharp: list | None = None) -> list:
     """Cavity modes in the sweep's window: where the sampler must look, seen or not.
 
-    The complex eigenfrequencies about the window's centre and about every resonance found
-    so far; a mode in the window with at least ``min_fraction`` of its energy in the cavity
-    and Q below ``sweep.max_q`` is a resonance of the spectrum, however narrow.
+    The complex eigenfrequencies about the window's centre, about ``sweep.eigen_targets``
+    and about every resonance found so far; a mode in the window with at least
+    ``min_fraction`` of its energy in the cavity and Q below ``sweep.max_q`` is a resonance
+    of the spectrum, however narrow.
 
     Cavity modes in the window whose Q exceeds ``sweep.max_q`` are not seeds; they are
     appended to ``too_sharp`` (when given), so that the caller can say so.
@@ -393,7 +419,7 @@ def eigen_seeds(model, sweep: Sweep, resonances, *, nev: int = 4,
     from pncdolfinx.solvers.modes import ModeNotFoundError
 
     span = sweep.W_max - sweep.W_min
-    targets = [0.5 * (sweep.W_min + sweep.W_max)]
+    targets = [0.5 * (sweep.W_min + sweep.W_max), *sweep.eigen_targets]
     for r in resonances:
         if all(abs(r.W0 - t) > 0.05 * span for t in targets):
             targets.append(r.W0)
@@ -643,6 +669,11 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
         eigen_estimates(model, spec, known=modes)
     for r, est in zip(spec.resonances, spec.q_estimates, strict=True):
         est["agreement"] = q_agreement(est, r, sweep.min_fwhm_samples)
+    excess = excess_transmission(spec.W, spec.T)
+    if excess:
+        spec.warnings.append(excess)
+        if progress:
+            progress(f"warning: {excess}")
     return spec
 
 

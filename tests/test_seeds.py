@@ -37,3 +37,34 @@ def test_a_mode_above_max_q_is_set_aside_and_reported():
     again = []
     assert eigen_seeds(_Model([sharp, ok]), wide, [], too_sharp=again) == [sharp, ok]
     assert again == []
+
+
+class _NearModel:
+    """A shift-invert search: only the modes within ``reach`` of the centre come back."""
+
+    def __init__(self, modes, reach):
+        self._modes, self._reach = modes, reach
+
+    def modes(self, W, nev=4):
+        return [m for m in self._modes if abs(m.W.real - W) < self._reach]
+
+
+def test_eigen_targets_find_the_narrow_lines_of_a_wide_window():
+    # Fig. 15: one window over both cavities of the hetero-structure, 0.594-0.630; the
+    # search about its middle (0.612) reaches neither line, nor do the coarse samples
+    left, right = _mode(0.62608, 3.2e5), _mode(0.59795, 2e5)
+    model = _NearModel([left, right], reach=2e-3)
+    sweep = Sweep(polarization="sh", W_min=0.594, W_max=0.630)
+    assert eigen_seeds(model, sweep, []) == []
+    aimed = Sweep(polarization="sh", W_min=0.594, W_max=0.630,
+                  eigen_targets=[0.598, 0.626])
+    assert eigen_seeds(model, aimed, []) == [right, left]
+
+
+def test_eigen_targets_outside_the_window_are_refused():
+    import pytest
+
+    from pncdolfinx.params import ParameterError
+
+    with pytest.raises(ParameterError, match="eigen_targets"):
+        Sweep(polarization="sh", W_min=0.594, W_max=0.630, eigen_targets=[0.65])

@@ -240,6 +240,19 @@ def test_a_sweep_resolves_a_mode_sharper_than_the_default_max_q():
     assert _max_q([mode(0.6263, float("inf"))], lo, hi) == Sweep.max_q  # a real eigenvalue
 
 
+def test_the_sweep_window_spans_six_linewidths_but_stays_within_four_percent():
+    # Fig. 7 at H = 0: a mode of Q 51 at the target gave a window of 0.540-0.698, past the
+    # reference guide's band (T = 850 at 0.538); a sharp mode keeps its six linewidths
+    from pncdolfinx.optimize.convergence import MAX_SPAN, sweep_window
+
+    W = 0.6263142
+    lo, hi = sweep_window(W, 0.6263, W / 3e5)
+    assert lo == pytest.approx(0.6263 - 6 * W / 3e5) and hi == pytest.approx(W + 6 * W / 3e5)
+    lo, hi = sweep_window(W, 0.619, 0.619 / 51)
+    assert (lo, hi) == (pytest.approx(W * (1 - MAX_SPAN)), pytest.approx(W * (1 + MAX_SPAN)))
+    assert hi - lo > 2 * 0.619 / 51  # the half-depth points of the broad line stay inside
+
+
 def test_a_distorted_line_is_flagged_in_the_summary_and_refresh_rebuilds_it(tmp_path):
     # Fig. 3a: two overlapping dips; the FWHM of the one on the cavity mode spans both
     # (Q 1.6e3) while its eigenfrequency's Q is 8.0e3. The spectrum's Q agreement flags

@@ -94,3 +94,17 @@ def test_crossing_without_a_sign_change_returns_the_sample():
     assert _crossing(W, np.array([0.3, 0.2, 0.8, 1.0]), 0, 0.5, 1) == 1.0
     assert _crossing(W, np.array([1.0, 0.8, 0.2, 0.1]), 0, 0.5, 1) == pytest.approx(
         1.5, abs=0.3)  # a real crossing is still located between the samples
+
+
+def test_a_transmission_above_one_is_warned_where_it_happens():
+    # energy conservation: T <= 1 up to the flux lines' error (< 1%); Fig. 7 at H = 0 had
+    # T = 850 at W = 0.538, outside the reference guide's band, with no warning
+    from pncdolfinx.spectrum import excess_transmission
+
+    W = np.linspace(0.538, 0.70, 9)
+    assert excess_transmission(W, np.r_[np.full(8, 1.03), 0.2]) is None
+    T = np.r_[850.0, 1.2, np.full(6, 0.99), 0.1]
+    msg = excess_transmission(W, T)
+    assert "2 of 9" in msg and "T = 850 at W = 0.5380000" in msg
+    assert "[0.5380000, 0.5582500]" in msg
+    assert excess_transmission(W, np.full(9, np.nan)) is None

@@ -257,6 +257,18 @@ def _max_q(modes, lo: float, hi: float) -> float:
     return max([Sweep.max_q, *(10.0 * x for x in q)])
 
 
+#: The sweep window's bound, relative to the target: a low-Q mode's six linewidths would
+#: otherwise run past the guided band of the reference guide (Fig. 7 at H = 0, Q 51:
+#: 0.540-0.698, and T = 850 at 0.538, where the reference guide carries almost nothing).
+MAX_SPAN = 0.04
+
+
+def sweep_window(W: float, W0: float, gamma: float) -> tuple[float, float]:
+    """Six linewidths ``gamma`` around the target ``W`` and the mode ``W0``, within W (1 -+ 4%)."""
+    lo, hi = min(W, W0) - 6 * gamma, max(W, W0) + 6 * gamma
+    return max(lo, W * (1 - MAX_SPAN)), min(hi, W * (1 + MAX_SPAN))
+
+
 def _sweep(model, cfg, opt, folder, say, n_points, max_solves, t0, like=None) -> dict:
     """Mode, then a sweep around it and the target: the summary of one model."""
     from pncdolfinx.params import Sweep
@@ -268,12 +280,13 @@ def _sweep(model, cfg, opt, folder, say, n_points, max_solves, t0, like=None) ->
     mode = _cavity_mode(modes, W, like)
     if mode is not None:
         W0, gamma = mode.W.real, mode.W.real / mode.Q
-        lo, hi = min(W, W0) - 6 * gamma, max(W, W0) + 6 * gamma
+        lo, hi = sweep_window(W, W0, gamma)
         extra = [W, W0, W0 - gamma / 2, W0 + gamma / 2]
     else:
         lo, hi, extra = W * (1 - 3e-4), W * (1 + 3e-4), [W]
     say(f"sweeping {lo:.7f} .. {hi:.7f} ({model.dofs} dofs)"
-        + (f": cavity mode at {mode.W.real:.7f}, Q {mode.Q:.4g}" if mode else ": no mode"))
+        + (f": cavity mode at {mode.W.real:.7f}, Q {mode.Q:.4g}" if mode else ": no mode")
+        + (" (window clamped to W (1 -+ 4%))" if mode and hi - lo < 12 * gamma else ""))
     sweep = Sweep(polarization=opt.polarization, W_min=lo, W_max=hi, n_points=n_points,
                   max_solves=max_solves, max_q=_max_q(modes, lo, hi))
     spec = compute_spectrum(cfg, sweep, comm=model.comm, model=model, outdir=folder,
