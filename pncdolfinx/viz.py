@@ -363,13 +363,17 @@ def field_magnitude(u: np.ndarray) -> np.ndarray:
 FIELD_SCALES = ("log", "clip", "linear")
 
 
-def field_norm(mag: np.ndarray, scale: str = "log", decades: float = 3.0):
+def field_norm(mag: np.ndarray, scale: str = "log", decades: float = 3.0,
+               max_decades: float = 6.0):
     """Colour normalization of |u|: ``log``, ``clip`` or ``linear``.
 
-    ``log`` spans ``decades`` below the maximum; ``clip`` is linear up to the 95th
-    percentile of the nonzero values (brighter values saturate); ``linear`` runs from 0 to
-    the maximum. A resonant cavity is 10-1000x brighter than the guide that feeds it: on a
-    linear scale the guide is black. The log scale shows both.
+    ``log`` spans at least ``decades`` below the maximum, deeper (up to ``max_decades``)
+    when the field's bright tenth lies lower: its floor is 3% of the 90th percentile of
+    |u|, so that the guide (the brightest tenth of the device besides the cavity) sits
+    a decade and more above black. A cavity of Q 3e5-7e5 (Figs. 3b, 9b) is 1e3-1e4 times
+    brighter than its guide, which a fixed three decades left at the floor. ``clip`` is
+    linear up to the 95th percentile of the nonzero values (brighter values saturate);
+    ``linear`` runs from 0 to the maximum, where the guide beside a resonant cavity is black.
     """
     import matplotlib.colors as mcolors
 
@@ -378,7 +382,9 @@ def field_norm(mag: np.ndarray, scale: str = "log", decades: float = 3.0):
     good = mag[np.isfinite(mag) & (mag > 0)]
     vmax = float(good.max()) if good.size else 1.0
     if scale == "log":
-        return mcolors.LogNorm(vmin=vmax * 10.0**-decades, vmax=vmax, clip=True)
+        bright = 0.03 * float(np.percentile(good, 90)) if good.size else vmax
+        vmin = min(vmax * 10.0**-decades, max(bright, vmax * 10.0**-max_decades))
+        return mcolors.LogNorm(vmin=vmin, vmax=vmax, clip=True)
     if scale == "clip":
         return mcolors.Normalize(vmin=0.0, vmax=float(np.percentile(good, 95)) if good.size
                                  else 1.0, clip=True)
@@ -395,8 +401,8 @@ def plot_field(data: dict, out: str | Path, *, title: str = "", zoom=None,
         title: figure title.
         zoom: optional (x0, y0, x1, y1) of a second panel (e.g. the cavity).
         outlines: rectangles (x0, y0, x1, y1) drawn on top (cavity cell, PML boundary).
-        scale: colour scale of |u| (:func:`field_norm`): ``"log"`` (default: three decades,
-            so the guide shows beside a bright cavity), ``"clip"`` or ``"linear"``.
+        scale: colour scale of |u| (:func:`field_norm`): ``"log"`` (default: three decades
+            or more, so the guide shows beside a bright cavity), ``"clip"`` or ``"linear"``.
     """
     plt = _pyplot()
     import matplotlib.patches as mpatches
@@ -447,7 +453,7 @@ def render_field_pyvista(u, out: str | Path, *, box=None, scale: str = "log",
         u: the field, or its pieces.
         out: PNG path.
         box: (x0, y0, x1, y1) to crop to (e.g. the device without its PML); default all.
-        scale: ``"log"`` (three decades below the maximum, default), ``"clip"`` or
+        scale: ``"log"`` (three decades below the maximum or more, default), ``"clip"`` or
             ``"linear"``, as :func:`field_norm`.
         title: the scalar bar's title.
     """

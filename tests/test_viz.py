@@ -17,6 +17,23 @@ def test_log_scale_keeps_a_dim_guide_visible():
         field_norm(mag, "sqrt")
 
 
+def test_log_scale_reaches_down_to_the_guide_beside_a_very_bright_cavity():
+    # Fig. 9b's field: the guide's median |u| is 1.5e-4 of the cavity's maximum, the 90th
+    # percentile of the device 4.9e-4; three fixed decades put the guide below the floor
+    from pncdolfinx.viz import field_norm
+
+    rng = np.random.default_rng(0)
+    mag = np.r_[1.0, np.full(20, 0.1),  # the cavity
+                rng.uniform(1e-4, 3e-4, 150),  # the guide, 15% of the device
+                rng.uniform(1e-9, 1e-7, 829)]  # the crystal: evanescent
+    norm = field_norm(mag, "log")
+    assert norm.vmax == 1.0
+    assert norm(1.5e-4) > 0.2  # the guide well above black ...
+    assert norm(1e-7) == 0.0  # ... the crystal's evanescent tail at the floor
+    assert norm.vmin >= 1e-6  # never deeper than six decades
+    assert field_norm(np.r_[1.0, np.full(99, 1e-12)], "log").vmin == pytest.approx(1e-6)
+
+
 def test_every_piece_of_a_glued_field_is_rendered_and_cropped(tmp_path):
     """Two meshes tiling [0, 2] x [0, 1] (an exterior and a cavity piece), |u| = 1e-2 and 1.
 

@@ -35,6 +35,7 @@ PAPER = {
     "fig09a": {"W": 0.394831},
     "fig09b": {"W": 0.5243017, "Q": 123381},
     "fig09c": {"W": 0.6102969},
+    "fig14a": {"W": 0.5979998, "efficiency": 0.92, "Q": 218442},
 }
 MODEL_NAMES = {"optimizer": "optimizer's model (pixel cavity glued to the exterior)",
                "remeshed": "remeshed device, P2", "p3": "remeshed device, P3",
@@ -399,6 +400,49 @@ def raising(res: Path) -> tuple[dict, str] | None:
     return numbers, table
 
 
+def hetero(res: Path) -> tuple[dict, str] | None:
+    """Fig. 15: the hetero-structure of the Fig. 3b and Fig. 14a filters, lit from L and R.
+
+    Each row is one dip of one incidence's spectrum: W0, drop, Q from the FWHM and from the
+    nearest cavity mode's complex eigenfrequency (when it lies within the line).
+    """
+    cases = [("from the left (circular-hole section first)", "fig15_left"),
+             ("from the right (locally resonant section first)", "fig15_right")]
+    rows, numbers = [], {}
+    for label, folder in cases:
+        path = res / folder / "spectrum.json"
+        if not path.exists():
+            rows.append(f"| {label} | not run | | | | |")
+            continue
+        spec = json.loads(path.read_text())
+        modes = [m for m in spec.get("modes", []) if m.get("Q")]
+        dips = []
+        for r in sorted((r for r in spec.get("resonances", []) if r["kind"] == "dip"),
+                        key=lambda r: r["W0"]):
+            near = min(modes, key=lambda m: abs(m["W0"] - r["W0"]), default=None)
+            q = near["Q"] if near and abs(near["W0"] - r["W0"]) < r["fwhm"] else None
+            dips.append({"W0": r["W0"], "efficiency": r["efficiency"], "Q": r["Q"],
+                         "Q_eigen": q})
+            rows.append(f"| {label} | {r['W0']:.7f} | {100 * r['efficiency']:.2f}% | "
+                        f"{r['Q']:,.0f} | {_fmt(q, ',.0f')} | {min(spec['T']):.3g} |")
+        if not dips:
+            rows.append(f"| {label} | no dip | | | | {min(spec['T']):.3g} |")
+        numbers[folder] = {"dips": dips, "dofs": spec.get("dofs"),
+                           "modes": [{"W0": m["W0"], "Q": m["Q"]} for m in modes]}
+    if not numbers:
+        return None
+    table = ("| incidence | dip W0 | drop | Q (FWHM) | Q (eigen) | lowest T in the window |\n"
+             "|---|---|---|---|---|---|\n" + "\n".join(rows))
+    for label, folder in cases:
+        for src, name, alt in ((res / folder / "spectrum.png", f"{folder}-spectrum.png",
+                                "spectrum"),
+                               (res / folder / "field.png", f"{folder}-field.png", "field")):
+            pic = _png(src, name)
+            if pic:
+                table += f"\n\n![{label}: {alt}]({pic})"
+    return numbers, table
+
+
 def _run_around(W, mask, i: int) -> list[float] | None:
     """[first, last] W of the unbroken run of True samples in ``mask`` that holds sample i."""
     if not mask[i]:
@@ -536,6 +580,11 @@ def main(argv=None) -> int:
     collected["fig07"] = study(res, [
         ("H = 0", "fig07_h0", ""), ("H = a", "fig07_h1", "a broad drop"),
         ("H = 2a", "fig07_h2", "the best Q"), ("H = 3a", "fig07_h3", "no filter")])
+    collected["fig05"] = study(res, [
+        ("Sigma_out = 2a", "fig05_sigma_2a", "fails to filter"),
+        ("Sigma_out = 3a (Fig. 7, H = 2a)", "fig07_h2", "the Fig. 3b cavity"),
+        ("Sigma_out = 4a", "fig05_sigma_4a", "the Fig. 3b cavity")])
+    collected["fig15"] = hetero(res)
     collected["fig16"] = raising(res)
     collected["fig17"] = splitter(res)
     for fig, got in collected.items():
