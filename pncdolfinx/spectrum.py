@@ -99,10 +99,16 @@ class DeviceModel:
         return int(im.size_global * self.device.V.dofmap.index_map_bs)
 
     def modes(self, W_target: float, *, nev: int = 4) -> list:
-        """Complex-frequency modes of the device near W (cavity modes first)."""
+        """Complex-frequency modes of the device near W (cavity modes first).
+
+        A mode's ``fraction`` is its energy share in all the device's cavities (the
+        hetero-structure's and the two-cavity raising filter's second cavity included).
+        """
         from pncdolfinx.solvers.modes import complex_modes
 
-        return complex_modes(self.device, W_target, nev=nev)
+        groups = self.device.dm.cell_groups
+        cavities = tuple(c.name for c in self.device.dm.layout.cavities if c.name in groups)
+        return complex_modes(self.device, W_target, nev=nev, region=cavities or "cavity")
 
     def evaluate(self, W: float) -> dict[str, float]:
         """Fluxes, cavity energy and output amplitude of device (and reference) at W.

@@ -303,3 +303,31 @@ def test_paper_model_sizes_and_sigma_lengths(name, size, sigma):
     assert region.x1 - region.x0 == pytest.approx(sigma)
     assert region.x1 == pytest.approx(box.x1)  # Sigma_out ends at the crystal's right edge
     assert cfg.cavity.design.shape == (60, 60) and 0 < cfg.cavity.design.mean() < 1
+
+
+def test_a_mode_of_the_second_cavity_counts_as_a_cavity_mode(mesh_cache):
+    """The hetero-structure's right cavity (group ``cavity_2``) holds its mode's energy.
+
+    The mode search ranks modes by their energy share in the cavities, and the spectrum
+    seeds only modes with a share of at least 10%: counted over the first cavity alone,
+    the right section's filter (Fig. 15: the Fig. 14a cavity) was invisible to it.
+    """
+    from pncdolfinx.spectrum import DeviceModel
+
+    filled = Cavity(N=2, H=1, design=np.ones((2, 2)))
+    cfg = dataclasses.replace(
+        small("hetero", waveguide=Waveguide(n_rows=4, n_cols=14),
+              cavity=Cavity(N=2, H=1, design=np.zeros((2, 2)))),  # no mode near 0.596
+        options=Hetero(lattice=Lattice(), cavity=filled))  # the filled cell's mode
+    model = DeviceModel(cfg, "sh", cache=mesh_cache)
+    modes = model.modes(0.596, nev=3)
+    best = max(modes, key=lambda m: m.fraction)
+    assert abs(best.W.real - 0.596) < 0.01 and best.fraction > 0.3, \
+        [(m.W.real, m.Q, m.fraction) for m in modes]
+    dm = model.device.dm
+    assert {"cavity", "cavity_2"} <= set(dm.cell_groups)
+    from pncdolfinx.solvers.modes import complex_modes
+
+    alone = complex_modes(model.device, 0.596, nev=3)  # the first cavity's share only
+    same = min(alone, key=lambda m: abs(m.W - best.W))
+    assert same.fraction < 0.01

@@ -67,7 +67,8 @@ def _energy(problem, u, groups) -> float:
     return float(np.real(problem.comm.allreduce(local)))
 
 
-def complex_modes(problem, W_target: float, *, nev: int = 6, region: str = "cavity",
+def complex_modes(problem, W_target: float, *, nev: int = 6,
+                  region: str | tuple[str, ...] = "cavity",
                   tol: float = 1e-10, max_it: int = 300, window: float = 0.02) -> list[Mode]:
     """Resonant modes of a :class:`~pncdolfinx.solvers.harmonic.HarmonicProblem` near W.
 
@@ -75,7 +76,8 @@ def complex_modes(problem, W_target: float, *, nev: int = 6, region: str = "cavi
         problem: the harmonic problem (its K, M, PML and boundary conditions are used).
         W_target: normalized frequency to look around.
         nev: number of eigenpairs.
-        region: cell group whose energy share ranks the modes (``"cavity"``).
+        region: cell group (or groups) whose energy share ranks the modes (``"cavity"``;
+            a device with two cavities passes both, ``("cavity", "cavity_2")``).
         tol: SLEPc relative tolerance.
         max_it: SLEPc iteration limit.
         window: relative distance |W - W_target| / W_target within which modes are ranked
@@ -89,6 +91,7 @@ def complex_modes(problem, W_target: float, *, nev: int = 6, region: str = "cavi
         ModeNotFoundError: SLEPc converged no eigenpair near the target.
     """
     physical = [g for g in problem.dm.cell_groups if not g.startswith("pml_")]
+    regions = [region] if isinstance(region, str) else list(region)
     modes = []
     for omega, x in eigenpairs(problem.K, problem.M, problem.comm, W_target, nev=nev,
                                tol=tol, max_it=max_it):
@@ -96,7 +99,7 @@ def complex_modes(problem, W_target: float, *, nev: int = 6, region: str = "cavi
         u.x.petsc_vec.array[:] = x
         u.x.scatter_forward()
         total = _energy(problem, u, physical)
-        share = _energy(problem, u, [region]) / total if total > 0 else 0.0
+        share = _energy(problem, u, regions) / total if total > 0 else 0.0
         peak = problem.comm.allreduce(float(np.max(np.abs(u.x.array), initial=0.0)),
                                       op=_max_op())
         if peak > 0:
