@@ -111,14 +111,9 @@ class FilteringHamming(HammingEvaluator):
     """Hamming fitness of the abuttal-filtered design, infeasible below the minimum width."""
 
     def prepare(self, design):
-        from pncdolfinx.optimize.filters import (
-            abuttal_filter,
-            min_width_pixels,
-            min_width_violation,
-        )
+        from pncdolfinx.optimize.evaluate import prepare_design
 
-        f = abuttal_filter(design, fill_enclosed=False)
-        return f, design_key(f), min_width_violation(f, min_width_pixels(f.shape[0], 1 / 30))
+        return prepare_design(design, 1 / 30)
 
     def evaluate(self, design):
         f, key, violation = self.prepare(design)
@@ -151,6 +146,31 @@ def test_second_stage_is_seeded_with_the_refined_filtered_design(tmp_path):
     # the elite of the 60 x 60 stage is the refined filtered design, and it stays feasible
     assert np.array_equal(seed, refine(filtered, 2))
     assert seen[60].prepare(seed)[2] == 0
+
+
+def test_a_run_killed_between_stages_resumes_without_the_finished_stage_evaluator(tmp_path):
+    # Fig. 9a: killed (out of memory) while the 60 x 60 evaluator was set up; the resume
+    # spent 204 s building the 30 x 30 one again only to hand its best design on
+    from mpi4py import MPI
+
+    opt = Optimization(N=30, generations=3, refine_generations=2, population=6, seed=0)
+    built = []
+
+    def fac(cfg, o, group, N):
+        built.append(N)
+        return FilteringHamming(N)
+
+    def go(out, **kw):
+        return run_optimization(DeviceConfig(), opt, comm=MPI.COMM_WORLD, outdir=out,
+                                evaluator_factory=fac, config_key="k", **kw)
+
+    full = go(tmp_path / "a")
+    go(tmp_path / "b", stop_after=3)  # the checkpoint: stage 1 complete, stage 2 not begun
+    built.clear()
+    resumed = go(tmp_path / "b", resume=True)
+    assert built == [60]
+    assert resumed.history == full.history
+    assert np.array_equal(resumed.best_design, full.best_design)
 
 
 SCRIPT = """

@@ -86,6 +86,26 @@ def reference_energy(cfg: DeviceConfig, polarization: str, W: float, *, comm, ca
     return E
 
 
+def prepare_design(design, e_star: float) -> tuple[np.ndarray, str, int]:
+    """Filtered design, its cache key and its minimum-width violation (every evaluator's)."""
+    # fill single enclosed voids only: a cavity keeps voids of several sizes (a centre
+    # hole and slots), which the filter's fill-all-but-the-largest mode would close
+    filtered = abuttal_filter(design, fill_enclosed=False)
+    e = min_width_pixels(filtered.shape[0], e_star)
+    return filtered, design_key(filtered), min_width_violation(filtered, e)
+
+
+class DesignFilter:
+    """The evaluators' ``prepare`` alone: what a completed stage needs on ``--resume``."""
+
+    def __init__(self, e_star: float):
+        self.e_star = e_star
+
+    def prepare(self, design) -> tuple[np.ndarray, str, int]:
+        """As :meth:`Evaluator.prepare`."""
+        return prepare_design(design, self.e_star)
+
+
 class Evaluator:
     """Interface: ``evaluate(design) -> Evaluation``; subclasses implement ``_solve``."""
 
@@ -105,11 +125,7 @@ class Evaluator:
 
     def prepare(self, design) -> tuple[np.ndarray, str, int]:
         """Filtered design, its cache key and its minimum-width violation."""
-        # fill single enclosed voids only: a cavity keeps voids of several sizes (a centre
-        # hole and slots), which the filter's fill-all-but-the-largest mode would close
-        filtered = abuttal_filter(design, fill_enclosed=False)
-        e = min_width_pixels(filtered.shape[0], self.e_star)
-        return filtered, design_key(filtered), min_width_violation(filtered, e)
+        return prepare_design(design, self.e_star)
 
     def evaluate(self, design) -> Evaluation:
         """Fitness of a design (from the cache when its filtered design was seen)."""

@@ -315,6 +315,8 @@ def run_optimization(cfg, opt: Optimization, *, comm, outdir, evaluator_factory,
     Returns:
         The result (meaningful on rank 0; other ranks get the same broadcast values).
     """
+    from pncdolfinx.optimize.evaluate import DesignFilter
+
     out = Path(outdir)
     group, color, n_groups = _split(comm, opt.ranks_per_group)
     ckpt = out / "checkpoint.json"
@@ -356,15 +358,27 @@ def run_optimization(cfg, opt: Optimization, *, comm, outdir, evaluator_factory,
     for stage, (N, generations) in enumerate(opt.stages()):
         if stage < stage0:
             continue
-        if progress and comm.rank == 0:
-            progress(f"stage {stage + 1} ({N}x{N}): setting up the evaluator"
-                     + (" at W and its two sidebands" if opt.q_min else "")
-                     + " (reference solve, exterior, condensation: minutes when not cached)")
-        t_setup = time.perf_counter()
-        evaluator = evaluator_factory(cfg, opt, group, N)
-        if progress and comm.rank == 0:
-            progress(f"stage {stage + 1} ({N}x{N}): evaluator ready in "
-                     f"{time.perf_counter() - t_setup:.0f} s{_setup_note(evaluator)}")
+        finished = (state is not None and state["extra"]["stage"] == stage
+                    and state["ga"]["generation"] >= generations
+                    and stage + 1 < len(opt.stages()))
+        if finished:
+            # killed between stages: this stage only hands its best design on, which needs
+            # the design filter, not the evaluator (minutes of set-up in plane)
+            evaluator = DesignFilter(opt.e_star)
+            if progress and comm.rank == 0:
+                progress(f"stage {stage + 1} ({N}x{N}): complete in the checkpoint "
+                         f"({generations} generations)")
+        else:
+            if progress and comm.rank == 0:
+                progress(f"stage {stage + 1} ({N}x{N}): setting up the evaluator"
+                         + (" at W and its two sidebands" if opt.q_min else "")
+                         + " (reference solve, exterior, condensation: minutes when not "
+                           "cached)")
+            t_setup = time.perf_counter()
+            evaluator = evaluator_factory(cfg, opt, group, N)
+            if progress and comm.rank == 0:
+                progress(f"stage {stage + 1} ({N}x{N}): evaluator ready in "
+                         f"{time.perf_counter() - t_setup:.0f} s{_setup_note(evaluator)}")
         ga = None
         if comm.rank == 0:
 
