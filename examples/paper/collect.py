@@ -403,16 +403,19 @@ def raising(res: Path) -> tuple[dict, str] | None:
 def hetero(res: Path) -> tuple[dict, str] | None:
     """Fig. 15: the hetero-structure of the Fig. 3b and Fig. 14a filters, lit from L and R.
 
-    Each row is one dip of one incidence's spectrum: W0, drop, Q from the FWHM and from the
-    nearest cavity mode's complex eigenfrequency (when it lies within the line).
+    Each row is one dip of one incidence's spectrum: the cavity it belongs to (the one
+    whose target is nearer), W0, drop, Q from the FWHM and from the nearest cavity mode's
+    complex eigenfrequency (when it lies within the line).
     """
     cases = [("from the left (circular-hole section first)", "fig15_left"),
              ("from the right (locally resonant section first)", "fig15_right")]
+    owners = {PAPER["fig03b"]["W"]: "Fig. 3b (circular holes)",
+              PAPER["fig14a"]["W"]: "Fig. 14a (locally resonant)"}
     rows, numbers = [], {}
     for label, folder in cases:
         path = res / folder / "spectrum.json"
         if not path.exists():
-            rows.append(f"| {label} | not run | | | | |")
+            rows.append(f"| {label} | | not run | | | |")
             continue
         spec = json.loads(path.read_text())
         modes = [m for m in spec.get("modes", []) if m.get("Q")]
@@ -421,17 +424,18 @@ def hetero(res: Path) -> tuple[dict, str] | None:
                         key=lambda r: r["W0"]):
             near = min(modes, key=lambda m: abs(m["W0"] - r["W0"]), default=None)
             q = near["Q"] if near and abs(near["W0"] - r["W0"]) < r["fwhm"] else None
-            dips.append({"W0": r["W0"], "efficiency": r["efficiency"], "Q": r["Q"],
-                         "Q_eigen": q})
-            rows.append(f"| {label} | {r['W0']:.7f} | {100 * r['efficiency']:.2f}% | "
-                        f"{r['Q']:,.0f} | {_fmt(q, ',.0f')} | {min(spec['T']):.3g} |")
+            owner = owners[min(owners, key=lambda w: abs(w - r["W0"]))]
+            dips.append({"cavity": owner, "W0": r["W0"], "efficiency": r["efficiency"],
+                         "Q": r["Q"], "Q_eigen": q})
+            rows.append(f"| {label} | {owner} | {r['W0']:.7f} | {100 * r['efficiency']:.2f}% "
+                        f"| {r['Q']:,.0f} | {_fmt(q, ',.0f')} |")
         if not dips:
-            rows.append(f"| {label} | no dip | | | | {min(spec['T']):.3g} |")
-        numbers[folder] = {"dips": dips, "dofs": spec.get("dofs"),
+            rows.append(f"| {label} | | no dip | | | |")
+        numbers[folder] = {"dips": dips, "dofs": spec.get("dofs"), "T_min": min(spec["T"]),
                            "modes": [{"W0": m["W0"], "Q": m["Q"]} for m in modes]}
     if not numbers:
         return None
-    table = ("| incidence | dip W0 | drop | Q (FWHM) | Q (eigen) | lowest T in the window |\n"
+    table = ("| incidence | cavity | dip W0 | drop | Q (FWHM) | Q (eigen) |\n"
              "|---|---|---|---|---|---|\n" + "\n".join(rows))
     for label, folder in cases:
         for src, name, alt in ((res / folder / "spectrum.png", f"{folder}-spectrum.png",
