@@ -32,7 +32,8 @@ def test_documented_design_reproduces_its_transmission(fig, entry, mesh_cache):
     from pncdolfinx.optimize.evaluate import with_design
     from pncdolfinx.spectrum import DeviceModel
 
-    config = next(CONFIGS.glob(f"{fig}_*.toml"))
+    config = next(c for c in sorted(CONFIGS.glob(f"{fig}_*.toml"))
+                  if "[optimize]" in c.read_text())  # the GA's config, not a variant's
     cfg, opt = load_config(config), load_study(config, "optimize")
     design = parse_design(str(ROOT / "docs" / entry["design"]), 0)  # top row first
     check = entry["models"]["remeshed"]["check"]
