@@ -331,3 +331,25 @@ def test_a_mode_of_the_second_cavity_counts_as_a_cavity_mode(mesh_cache):
     alone = complex_modes(model.device, 0.596, nev=3)  # the first cavity's share only
     same = min(alone, key=lambda m: abs(m.W - best.W))
     assert same.fraction < 0.01
+
+
+def test_the_objective_does_not_depend_on_the_length_of_sigma_out(mesh_cache):
+    """E, the mean <P_x> over Sigma_out, is the same over 2a, 2.5a and 3a of the guide.
+
+    The strip is solid, so the power it carries changes along x only through its edges,
+    where the guided mode's lateral flux is tiny: Fig. 5's GA runs with Sigma_out = 2a, 3a
+    and 4a score every design alike (to 1e-5) and find the same cavity.
+    """
+    from mpi4py import MPI
+
+    from pncdolfinx.spectrum import reference_problem
+
+    E = {}
+    om = float(omega_hat_from_W(0.6263))
+    for length in (2.0, 2.5, 3.0):
+        cfg = small("drop_filter", ports=Ports(sigma_length=length, gamma_out_x=2.5))
+        hp = reference_problem(cfg, "sh", comm=MPI.COMM_WORLD, cache=mesh_cache)
+        E[length] = hp.area_flux(hp.solve(om), om)
+    assert E[3.0] > 0
+    assert E[2.0] == pytest.approx(E[3.0], rel=1e-4)
+    assert E[2.5] == pytest.approx(E[3.0], rel=1e-4)
