@@ -101,14 +101,11 @@ class DeviceModel:
     def modes(self, W_target: float, *, nev: int = 4) -> list:
         """Complex-frequency modes of the device near W (cavity modes first).
 
-        A mode's ``fraction`` is its energy share in all the device's cavities (the
-        hetero-structure's and the two-cavity raising filter's second cavity included).
+        A mode's ``fraction`` is its energy share in all the device's cavities.
         """
         from pncdolfinx.solvers.modes import complex_modes
 
-        groups = self.device.dm.cell_groups
-        cavities = tuple(c.name for c in self.device.dm.layout.cavities if c.name in groups)
-        return complex_modes(self.device, W_target, nev=nev, region=cavities or "cavity")
+        return complex_modes(self.device, W_target, nev=nev)
 
     def evaluate(self, W: float) -> dict[str, float]:
         """Fluxes, cavity energy and output amplitude of device (and reference) at W.
@@ -162,6 +159,7 @@ def measure(hp, u, om: float, suffix: str = "", *, output: str | None = None
     ``u_out_im`` (field at the middle of the output line) and, when the mesh has cavity
     groups, ``cavity_energy`` (int |u|^2 over all cavities); each with ``suffix`` appended.
     """
+    from pncdolfinx.solvers.modes import cavity_groups
     from pncdolfinx.solvers.sampling import sample
 
     layout = hp.dm.layout
@@ -178,7 +176,7 @@ def measure(hp, u, om: float, suffix: str = "", *, output: str | None = None
                 "phi_out": out[f"P_{port.name}"],
                 "E": out.get(f"E_{port.name}", float("nan")),
                 "u_out_re": float(val[0, 0].real), "u_out_im": float(val[0, 0].imag)})
-    cavities = [c.name for c in layout.cavities if c.name in hp.dm.cell_groups]
+    cavities = cavity_groups(hp)
     if cavities:
         out["cavity_energy"] = sum(hp.cell_energy(u, c) for c in cavities)
     return {k + suffix: v for k, v in out.items()}

@@ -328,7 +328,7 @@ def test_a_mode_of_the_second_cavity_counts_as_a_cavity_mode(mesh_cache):
     assert {"cavity", "cavity_2"} <= set(dm.cell_groups)
     from pncdolfinx.solvers.modes import complex_modes
 
-    alone = complex_modes(model.device, 0.596, nev=3)  # the first cavity's share only
+    alone = complex_modes(model.device, 0.596, nev=3, region="cavity")  # the first alone
     same = min(alone, key=lambda m: abs(m.W - best.W))
     assert same.fraction < 0.01
 

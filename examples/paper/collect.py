@@ -335,16 +335,21 @@ def study(res: Path, cases: list[tuple[str, str, str]]) -> tuple[dict, str] | No
     return numbers, table
 
 
+def _mode_q(spec: dict, r: dict) -> float | None:
+    """Q of the spectrum's cavity mode nearest resonance ``r``, when it lies within the line."""
+    modes = [m for m in spec.get("modes", []) if m.get("Q")]
+    near = min(modes, key=lambda m: abs(m["W0"] - r["W0"]), default=None)
+    return near["Q"] if near and abs(near["W0"] - r["W0"]) < r["fwhm"] else None
+
+
 def _peak(spec: dict) -> dict | None:
     """The highest peak of a saved spectrum, with its cavity mode's Q when one was found."""
     peaks = [r for r in spec.get("resonances", []) if r["kind"] == "peak"]
     if not peaks:
         return None
     pk = max(peaks, key=lambda r: r["efficiency"])
-    modes = [m for m in spec.get("modes", []) if m.get("Q")]
-    near = min(modes, key=lambda m: abs(m["W0"] - pk["W0"]), default=None)
-    q_eigen = near["Q"] if near and abs(near["W0"] - pk["W0"]) < pk["fwhm"] else None
-    return {"W0": pk["W0"], "efficiency": pk["efficiency"], "Q": pk["Q"], "Q_eigen": q_eigen}
+    return {"W0": pk["W0"], "efficiency": pk["efficiency"], "Q": pk["Q"],
+            "Q_eigen": _mode_q(spec, pk)}
 
 
 def raising(res: Path) -> tuple[dict, str] | None:
@@ -418,12 +423,10 @@ def hetero(res: Path) -> tuple[dict, str] | None:
             rows.append(f"| {label} | | not run | | | |")
             continue
         spec = json.loads(path.read_text())
-        modes = [m for m in spec.get("modes", []) if m.get("Q")]
         dips = []
         for r in sorted((r for r in spec.get("resonances", []) if r["kind"] == "dip"),
                         key=lambda r: r["W0"]):
-            near = min(modes, key=lambda m: abs(m["W0"] - r["W0"]), default=None)
-            q = near["Q"] if near and abs(near["W0"] - r["W0"]) < r["fwhm"] else None
+            q = _mode_q(spec, r)
             owner = owners[min(owners, key=lambda w: abs(w - r["W0"]))]
             dips.append({"cavity": owner, "W0": r["W0"], "efficiency": r["efficiency"],
                          "Q": r["Q"], "Q_eigen": q})
@@ -432,7 +435,8 @@ def hetero(res: Path) -> tuple[dict, str] | None:
         if not dips:
             rows.append(f"| {label} | | no dip | | | |")
         numbers[folder] = {"dips": dips, "dofs": spec.get("dofs"), "T_min": min(spec["T"]),
-                           "modes": [{"W0": m["W0"], "Q": m["Q"]} for m in modes]}
+                           "modes": [{"W0": m["W0"], "Q": m["Q"]}
+                                     for m in spec.get("modes", []) if m.get("Q")]}
     if not numbers:
         return None
     table = ("| incidence | cavity | dip W0 | drop | Q (FWHM) | Q (eigen) |\n"

@@ -286,7 +286,8 @@ def _sweep(model, cfg, opt, folder, say, n_points, max_solves, t0, like=None) ->
         lo, hi, extra = W * (1 - 3e-4), W * (1 + 3e-4), [W]
     say(f"sweeping {lo:.7f} .. {hi:.7f} ({model.dofs} dofs)"
         + (f": cavity mode at {mode.W.real:.7f}, Q {mode.Q:.4g}" if mode else ": no mode")
-        + (" (window clamped to W (1 -+ 4%))" if mode and hi - lo < 12 * gamma else ""))
+        + (f" (window clamped to W (1 -+ {100 * MAX_SPAN:g}%))"
+           if mode and hi - lo < 12 * gamma else ""))
     sweep = Sweep(polarization=opt.polarization, W_min=lo, W_max=hi, n_points=n_points,
                   max_solves=max_solves, max_q=_max_q(modes, lo, hi))
     spec = compute_spectrum(cfg, sweep, comm=model.comm, model=model, outdir=folder,

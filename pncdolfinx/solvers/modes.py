@@ -67,8 +67,14 @@ def _energy(problem, u, groups) -> float:
     return float(np.real(problem.comm.allreduce(local)))
 
 
+def cavity_groups(problem) -> tuple[str, ...]:
+    """The cell groups of every cavity of the problem's layout (none: an empty tuple)."""
+    groups = problem.dm.cell_groups
+    return tuple(c.name for c in problem.dm.layout.cavities if c.name in groups)
+
+
 def complex_modes(problem, W_target: float, *, nev: int = 6,
-                  region: str | tuple[str, ...] = "cavity",
+                  region: str | tuple[str, ...] | None = None,
                   tol: float = 1e-10, max_it: int = 300, window: float = 0.02) -> list[Mode]:
     """Resonant modes of a :class:`~pncdolfinx.solvers.harmonic.HarmonicProblem` near W.
 
@@ -76,8 +82,9 @@ def complex_modes(problem, W_target: float, *, nev: int = 6,
         problem: the harmonic problem (its K, M, PML and boundary conditions are used).
         W_target: normalized frequency to look around.
         nev: number of eigenpairs.
-        region: cell group (or groups) whose energy share ranks the modes (``"cavity"``;
-            a device with two cavities passes both, ``("cavity", "cavity_2")``).
+        region: cell group (or groups) whose energy share ranks the modes; default every
+            cavity of the layout (:func:`cavity_groups`: the hetero-structure's and the
+            two-cavity raising filter's second cavity included).
         tol: SLEPc relative tolerance.
         max_it: SLEPc iteration limit.
         window: relative distance |W - W_target| / W_target within which modes are ranked
@@ -91,7 +98,8 @@ def complex_modes(problem, W_target: float, *, nev: int = 6,
         ModeNotFoundError: SLEPc converged no eigenpair near the target.
     """
     physical = [g for g in problem.dm.cell_groups if not g.startswith("pml_")]
-    regions = [region] if isinstance(region, str) else list(region)
+    regions = (list(cavity_groups(problem)) if region is None
+               else [region] if isinstance(region, str) else list(region))
     modes = []
     for omega, x in eigenpairs(problem.K, problem.M, problem.comm, W_target, nev=nev,
                                tol=tol, max_it=max_it):
