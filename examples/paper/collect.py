@@ -35,6 +35,7 @@ PAPER = {
     "fig09a": {"W": 0.394831},
     "fig09b": {"W": 0.5243017, "Q": 123381},
     "fig09c": {"W": 0.6102969},
+    "fig11": {"W": 0.5976896, "efficiency": 0.86, "Q": 1562581},
     "fig14a": {"W": 0.5979998, "efficiency": 0.92, "Q": 218442},
 }
 MODEL_NAMES = {"optimizer": "optimizer's model (pixel cavity glued to the exterior)",
@@ -189,15 +190,19 @@ def optimized(res: Path, fig: str, before: dict | None = None) -> tuple[dict, st
     return numbers, "\n".join(lines)
 
 
-def intensity(res: Path) -> tuple[dict, str] | None:
-    """Fig. 6: the cavity's energy against W on the optimizer's model of the Fig. 3b cavity.
+def intensity(res: Path, fig: str = "fig06", source: str = "fig03b",
+              paper: tuple[tuple[str, str, str], ...] = (
+                  ("paper (intensity)", "1.362e-6", "459,848"),
+                  ("paper (T dip, Fig. 3b)", "", "107,528"))) -> tuple[dict, str] | None:
+    """Figs. 6 and 12: the cavity's energy against W on the optimizer's model of a cavity.
 
     The peak's FWHM and Q beside the cavity mode's complex eigenfrequency and the T dip;
     the picture overlays the Lorentzian of the eigenfrequency on the sampled intensity.
+    ``source``: the GA run whose converge run sampled it; ``paper``: (row, FWHM, Q) rows.
     """
     from pncdolfinx.analysis.spectra import find_resonances
 
-    run = res / "fig03b" / "converge"
+    run = res / source / "converge"
     spec_path, conv = run / "optimizer" / "spectrum.json", run / "converge.json"
     if not (spec_path.exists() and conv.exists()):
         return None
@@ -216,9 +221,9 @@ def intensity(res: Path) -> tuple[dict, str] | None:
     numbers = {"W0": pk.W0, "fwhm": pk.fwhm, "Q": pk.Q, "samples_in_fwhm": pk.samples_in_fwhm,
                "mode": mode, "dip_Q_fwhm": dip.get("Q_fwhm")}
     table = ("| | peak W0 | FWHM | Q |\n|---|---|---|---|\n"
-             "| paper (intensity) | | 1.362e-6 | 459,848 |\n"
-             "| paper (T dip, Fig. 3b) | | | 107,528 |\n"
-             f"| ours, cavity intensity | {pk.W0:.7f} | {pk.fwhm:.4g} | {pk.Q:,.0f} |\n"
+             + "".join(f"| {row} | | {fwhm + ' ' if fwhm else ''}| {q} |\n"
+                       for row, fwhm, q in paper)
+             + f"| ours, cavity intensity | {pk.W0:.7f} | {pk.fwhm:.4g} | {pk.Q:,.0f} |\n"
              f"| ours, cavity mode (eigenfrequency) | {mode['W0']:.7f} | "
              f"{mode['W0'] / mode['Q']:.4g} | {mode['Q']:,.0f} |\n"
              + (f"| ours, T dip | {dip['W0']:.7f} | {dip['W0'] / dip['Q_fwhm']:.4g} | "
@@ -226,7 +231,7 @@ def intensity(res: Path) -> tuple[dict, str] | None:
     from pncdolfinx.viz import _pyplot
 
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6, 4))
+    _, ax = plt.subplots(figsize=(6, 4))
     g = mode["W0"] / mode["Q"] / 2
     Wf = np.linspace(W.min(), W.max(), 800)
     ax.plot((Wf - mode["W0"]) * 1e6, g**2 / ((Wf - mode["W0"]) ** 2 + g**2), "-",
@@ -237,12 +242,13 @@ def intensity(res: Path) -> tuple[dict, str] | None:
     ax.set_ylabel("cavity energy / its maximum")
     ax.set_xlim(-10 * g * 1e6, 10 * g * 1e6)
     ax.legend(fontsize=8)
-    ax.set_title("Fig. 6: the Fig. 3b cavity's intensity spectrum (optimizer's model)",
-                 fontsize=9)
+    ax.set_title(f"Fig. {int(fig[3:])}: the Fig. {source[3:].lstrip('0')} cavity's intensity "
+                 "spectrum (optimizer's model)", fontsize=9)
     FIGS.mkdir(parents=True, exist_ok=True)
-    fig.savefig(FIGS / "fig06-intensity.png", dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    table += "\n\n![cavity intensity spectrum](figures/paper/fig06-intensity.png)"
+    fig_png = f"{fig}-intensity.png"
+    ax.figure.savefig(FIGS / fig_png, dpi=110, bbox_inches="tight")
+    plt.close(ax.figure)
+    table += f"\n\n![cavity intensity spectrum](figures/paper/{fig_png})"
     return numbers, table
 
 
@@ -255,16 +261,18 @@ def _dip(spec_path: Path) -> dict | None:
     return max(dips, key=lambda r: r["efficiency"]) if dips else None
 
 
-def same_cavity(res: Path, fig: str, cases: list[tuple[str, str, str]]) -> tuple[dict, str] | None:
-    """Figs. 4 and 8: the Fig. 3b cavity on other devices; its mode and its dip on each.
+def same_cavity(res: Path, fig: str, cases: list[tuple[str, str, str]],
+                source: str = "fig03b") -> tuple[dict, str] | None:
+    """Figs. 8 and 13: an optimized cavity moved on its device; its mode and its dip on each.
 
     ``cases``: (label, result folder under ``res``, the paper's numbers); the folder
-    ``fig03b`` stands for the Fig. 3b device itself (its remeshed P2 model).
+    ``source`` (the GA run of the cavity) stands for its own device (the remeshed P2 model
+    of its converge run).
     """
     rows, numbers = [], {}
     for label, folder, paper in cases:
-        if folder == "fig03b":
-            conv = res / "fig03b" / "converge" / "converge.json"
+        if folder == source:
+            conv = res / source / "converge" / "converge.json"
             s = json.loads(conv.read_text()).get("remeshed") if conv.exists() else None
             mode = s["mode"] if s and s.get("mode") else None
             dip = s.get("dip") if s else None
@@ -289,7 +297,7 @@ def same_cavity(res: Path, fig: str, cases: list[tuple[str, str, str]]) -> tuple
              "|---|---|---|---|---|---|---|\n" + "\n".join(rows))
     for label, folder, _ in cases:
         name = f"{fig}-{folder}-spectrum.png"
-        pic = _png(res / folder / "spectrum.png", name) if folder != "fig03b" else None
+        pic = _png(res / folder / "spectrum.png", name) if folder != source else None
         if pic:
             table += f"\n\n![{label}: spectrum]({pic})"
     return numbers, table
@@ -592,6 +600,16 @@ def main(argv=None) -> int:
         ("Sigma_out = 2a", "fig05_sigma_2a", "fails to filter"),
         ("Sigma_out = 3a (Fig. 7, H = 2a)", "fig07_h2", "the Fig. 3b cavity"),
         ("Sigma_out = 4a", "fig05_sigma_4a", "the Fig. 3b cavity")])
+    collected["fig10"] = study(res, [
+        ("W = 0.5190573 (-1%)", "fig10_minus", "a cavity other than 9b's"),
+        ("W = 0.5243017 (Fig. 9b)", "fig09b", "Q 123,381"),
+        ("W = 0.5295448 (+1%)", "fig10_plus", "a cavity other than 9b's, larger Q")])
+    collected["fig12"] = intensity(res, "fig12", "fig11", (
+        ("paper (intensity)", "", "6,949,943"), ("paper (T dip, Fig. 11)", "", "1,562,581")))
+    collected["fig13"] = same_cavity(res, "fig13", [
+        ("H = 0", "fig13_h0", ""), ("H = a", "fig13_h1", "two low-Q resonances"),
+        ("H = 2a (Fig. 11)", "fig11", "0.5976896 (target)"), ("H = 3a", "fig13_h3", "")],
+        source="fig11")
     collected["fig15"] = hetero(res)
     collected["fig16"] = raising(res)
     collected["fig17"] = splitter(res)
