@@ -276,6 +276,25 @@ def plot_bands(data: dict, out: str | Path, *, title: str = "") -> Path:
     return _save(fig, out, title=title)
 
 
+def resonance_rows(data: dict) -> list[str]:
+    """One table row per resonance of a saved spectrum: number, W0, Q and efficiency.
+
+    A line flagged ``!`` has Q estimates that disagree; an extremum that owns no pole (the
+    maximum of T between two close dips) is named so, with no Q or efficiency of its own.
+    """
+    agreement = [e.get("agreement", {}) for e in data.get("q_estimates", [])]
+    rows = []
+    for k, r in enumerate(data.get("resonances", []), start=1):
+        ag = agreement[k - 1] if k <= len(agreement) else {}
+        if ag.get("trust") == "none":
+            rows.append(f"{k}  {r['W0']:.7f}  T {r['T0']:.3f}  between lines (no pole)")
+            continue
+        kind = "drop" if r["kind"] == "dip" else "raise"
+        rows.append(f"{k}  {r['W0']:.7f}  Q {r['Q']:.4g}  {kind} {100 * r['efficiency']:.1f}%"
+                    + (" !" if ag.get("flag") else ""))
+    return rows
+
+
 def plot_spectrum(data: dict, out: str | Path, *, title: str = "") -> Path:
     """Transmission spectrum in the style of the paper's Fig. 3, from ``spectrum.json``.
 
@@ -298,16 +317,11 @@ def plot_spectrum(data: dict, out: str | Path, *, title: str = "") -> Path:
         ax.plot(W, R, ":", color="#2ca02c", lw=1.0, label="R = 1 − Φin / Φin(reference)")
     ax.plot(W, T if np.isfinite(T).any() else ratio, ".", color="k", ms=3)
     # numbered markers and one table: close resonances never pile their labels up
-    rows = []
-    agreement = [e.get("agreement", {}) for e in data.get("q_estimates", [])]
+    rows = resonance_rows(data)
     for k, r in enumerate(res, start=1):
-        kind = "drop" if r["kind"] == "dip" else "raise"
-        ax.plot(r["W0"], r["T0"], "v" if kind == "drop" else "^", color="#d62728", ms=6)
+        ax.plot(r["W0"], r["T0"], "v" if r["kind"] == "dip" else "^", color="#d62728", ms=6)
         ax.annotate(str(k), (r["W0"], r["T0"]), textcoords="offset points", xytext=(0, 7),
                     fontsize=8, ha="center", color="#d62728")
-        flag = " !" if k <= len(agreement) and agreement[k - 1].get("flag") else ""
-        rows.append(f"{k}  {r['W0']:.7f}  Q {r['Q']:.4g}  {kind} {100 * r['efficiency']:.1f}%"
-                    + flag)
     unresolved = [p for p in data.get("poles", []) if not p.get("resolved", True)]
     for p in unresolved:
         ax.axvline(p["W0"], color="#ff7f0e", ls=":", lw=1.0)

@@ -93,3 +93,18 @@ def test_the_pixel_cavity_piece_leaves_void_pixels_out():
     assert ring.sum() > 0.7 * u.size
     assert np.allclose(u[ring], 1.0 + X[ring] + 2 * Y[ring] ** 2, atol=1e-10)  # P2 exact
     assert pc.solid_piece(f, np.ones(36)) is f
+
+
+def test_an_extremum_without_a_pole_is_not_listed_as_a_raising_line():
+    """The maximum of T between two close dips (own_pole False) gets no Q nor efficiency."""
+    from pncdolfinx.viz import resonance_rows
+
+    dip = {"kind": "dip", "W0": 0.5978861, "T0": 0.0, "Q": 9.9e4, "efficiency": 1.0}
+    bump = {"kind": "peak", "W0": 0.6259827, "T0": 1.004, "Q": 812.0, "efficiency": 1.004}
+    data = {"resonances": [dip, bump],
+            "q_estimates": [{"agreement": {"trust": "eigen", "flag": True}},
+                            {"agreement": {"trust": "none", "flag": True}}]}
+    rows = resonance_rows(data)
+    assert rows[0].endswith("drop 100.0% !")
+    assert "between lines (no pole)" in rows[1]
+    assert "raise" not in rows[1] and "Q" not in rows[1]
