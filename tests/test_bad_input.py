@@ -461,6 +461,17 @@ def test_the_set_up_note_counts_cached_condensations():
     assert _setup_note(cold) == " (0 of 1 condensation(s) from the cache)"
     assert _setup_note(NS()) == ""  # an evaluator without a precomputation
 
+    class Wrapper:  # as SidebandEvaluator: hands every other attribute on to its main
+        def __init__(self, main, sides):
+            self.main, self.sides = main, sides
+
+        def __getattr__(self, name):
+            return getattr(self.main, name)
+
+    cold2 = NS(precompute_info={"cached": False})
+    assert _setup_note(Wrapper(warm, [cold, cold2])) == \
+        " (1 of 3 condensation(s) from the cache)"  # the target counted once
+
 
 @pytest.mark.mpi
 def test_a_damaged_evaluation_log_on_two_ranks_does_not_hang(tmp_path):

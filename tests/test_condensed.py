@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from conftest import small_optimize_toml, tiny_filter
+from conftest import ROOT, run_mpi, small_optimize_toml, tiny_filter
 
 from pncdolfinx.optimize.condensed import CondensedEvaluator
 from pncdolfinx.optimize.evaluate import FullEvaluator
@@ -150,3 +150,63 @@ def test_spectrum_of_the_optimized_design_on_the_optimizers_mesh(evaluator, tmp_
         assert (out / name).exists(), name
     remeshed = json.loads((out / "remeshed" / "spectrum.json").read_text())
     assert remeshed["dofs"] != spec["dofs"]  # another mesh of the same device
+
+
+@pytest.mark.parametrize("pol", ["sh", "inplane"])
+def test_precomputation_factors_the_symmetric_exterior_once_as_ldlt(pol, tmp_path, monkeypatch):
+    """The exterior operator (PML included) is complex symmetric: its L D L^T condensation
+    equals the LU one to round-off, also solved one Gamma column at a time."""
+    import pncdolfinx.solvers.lu as lu
+
+    ev = CondensedEvaluator(tiny_filter(30), pol, W[pol], cache=tmp_path / "a")
+    assert ev.precompute_info == {"cached": False, "factorization": "LDL^T",
+                                  "seconds": ev.precompute_info["seconds"]}
+    S, X_mon, g = ev.S.copy(), ev.X_mon.copy(), ev.g.copy()
+    scale = abs(S).max()
+    ev._precompute(block_bytes=1)  # chunks of one column
+    assert abs(ev.S - S).max() <= 1e-10 * scale
+    monkeypatch.setattr(lu, "is_symmetric", lambda A, rtol=1e-12: False)
+    ev._precompute()
+    assert ev.precompute_factorization == "LU"
+    assert abs(ev.S - S).max() <= 1e-9 * scale
+    assert abs(ev.X_mon - X_mon).max() <= 1e-9 * abs(X_mon).max()
+    assert abs(ev.g - g).max() <= 1e-9 * abs(g).max()
+
+
+def test_is_symmetric_tells_transpose_from_conjugate_transpose():
+    import scipy.sparse as sp
+
+    from pncdolfinx.solvers.lu import is_symmetric
+
+    A = sp.csr_matrix(np.array([[2, 1 + 1j], [1 + 1j, 3j]]))
+    assert is_symmetric(A)
+    assert not is_symmetric(sp.csr_matrix(np.array([[2, 1 + 1j], [1 - 1j, 3]])))  # Hermitian
+
+
+SHARED = r"""
+import json, sys
+sys.path.insert(0, sys.argv[2])
+from pncdolfinx import _stack
+from mpi4py import MPI
+from conftest import tiny_filter
+from pncdolfinx.optimize.run import Optimization, make_evaluator
+world = MPI.COMM_WORLD
+opt = Optimization(polarization="sh", W=0.5958, N=30, evaluator="condensed", q_min=200.0,
+                   generations=1)
+ev = make_evaluator(tiny_filter(30), opt, MPI.COMM_SELF, 30, cache=sys.argv[1], world=world)
+parts = [ev.main, *ev.sides]
+mine = [not p.precompute_info["cached"] for p in parts]
+S = [float(abs(p.S).sum()) for p in parts]
+got = world.gather({"built": mine, "S": S}, root=0)
+if world.rank == 0:
+    print(json.dumps({"ranks": got}))
+"""
+
+
+@pytest.mark.mpi
+def test_evaluation_groups_share_the_condensations_out(tmp_path):
+    """On 2 ranks, the target and its two sidebands are each condensed by one rank only (rank 0
+    the target and the upper sideband, rank 1 the lower), and both ranks hold the same S."""
+    got = run_mpi(SHARED, n=2, args=(str(tmp_path), str(ROOT / "tests")))["ranks"]
+    assert [r["built"] for r in got] == [[True, False, True], [False, True, False]]
+    assert got[0]["S"] == got[1]["S"]

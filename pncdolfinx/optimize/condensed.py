@@ -140,7 +140,8 @@ class CondensedEvaluator(Evaluator):
         else:
             self._precompute()
             self._save(path)
-            self.precompute_info = {"cached": False}
+            self.precompute_info = {"cached": False,
+                                    "factorization": self.precompute_factorization}
         self.precompute_info["seconds"] = time.perf_counter() - t0
         import tempfile
 
@@ -203,17 +204,30 @@ class CondensedEvaluator(Evaluator):
                           sort_keys=True, default=float)
         return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
-    def _precompute(self, chunk: int = 64) -> None:
+    def _precompute(self, chunk: int = 64, block_bytes: float = 2.5e8) -> None:
+        """S, g and the monitors' responses from one factorization of A_II.
+
+        The exterior operator is complex symmetric (PML included), so A_II is factored as
+        L D L^T (half the memory of LU; checked, LU otherwise). The Gamma columns are solved
+        ``chunk`` at a time, fewer when a dense block of right-hand sides would exceed
+        ``block_bytes`` (a large in-plane exterior has millions of interior dofs).
+        """
         from petsc4py import PETSc
+
+        from pncdolfinx.solvers.lu import is_symmetric
 
         A = _to_scipy(self.ext.operator(self.omega)).tocsr()
         b = self.ext.b.array.copy()
         interior = np.setdiff1d(np.arange(self.n_ext), self.gamma)
-        A_II = A[interior][:, interior].tocsr()
         A_IG = A[interior][:, self.gamma].tocsc()
         A_GI = A[self.gamma][:, interior].tocsr()
         A_GG = A[self.gamma][:, self.gamma].toarray()
-        M, ksp = _mumps_lu(A_II)
+        A_II = A[interior][:, interior].tocsr()
+        symmetric = is_symmetric(A)
+        del A  # the full operator: only its blocks are needed from here
+        M, ksp = _mumps_lu(A_II, symmetric=symmetric)
+        del A_II  # MUMPS holds its own copy
+        self.precompute_factorization = "LDL^T" if symmetric else "LU"
         pos = np.full(self.n_ext, -1)
         pos[interior] = np.arange(len(interior))
         mon_i = pos[self.monitor]
@@ -222,13 +236,13 @@ class CondensedEvaluator(Evaluator):
         ksp.solve(rhs, x)
         u0 = x.array.copy()
         nG = len(self.gamma)
+        chunk = max(1, min(chunk, int(block_bytes // (16 * max(len(interior), 1)))))
         X_mon = np.zeros((len(self.monitor), nG), dtype=complex)
         AGI_X = np.zeros((nG, nG), dtype=complex)
         for start in range(0, nG, chunk):
             cols = slice(start, min(start + chunk, nG))
-            Bd = A_IG[:, cols].toarray()
-            Bm = PETSc.Mat().createDense(Bd.shape, array=np.asfortranarray(Bd),
-                                         comm=PETSc.COMM_SELF)
+            Bd = A_IG[:, cols].toarray(order="F")
+            Bm = PETSc.Mat().createDense(Bd.shape, array=Bd, comm=PETSc.COMM_SELF)
             Xm = PETSc.Mat().createDense(Bd.shape, comm=PETSc.COMM_SELF)
             Xm.setUp()
             ksp.matSolve(Bm, Xm)

@@ -228,11 +228,17 @@ def run_key(cfg, opt: Optimization) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
-def make_evaluator(cfg, opt: Optimization, comm, N: int, *, cache=None):
+def make_evaluator(cfg, opt: Optimization, comm, N: int, *, cache=None, world=None):
     """The evaluator that ``opt.evaluator`` names, for the design cell at N x N.
 
     The pixel evaluator meshes the cell on the finest grid of all stages (2N when the GA
     refines), so every stage is scored on one discretisation.
+
+    ``world``: the communicator of all evaluation groups (``comm`` is this group's). Given,
+    the groups share the condensations of the target and its sidebands: group k builds
+    the k-th ones (each written to the cache), then every group reads the others' from the
+    cache, so the set-up costs one condensation per group instead of all of them on every
+    group.
     """
     import dataclasses
 
@@ -247,20 +253,59 @@ def make_evaluator(cfg, opt: Optimization, comm, N: int, *, cache=None):
         cls = PixelEvaluator
     else:
         cls = CondensedEvaluator if opt.evaluator == "condensed" else FullEvaluator
-    main = cls(c, opt.polarization, opt.W, **kw)
+    freqs = [opt.W]
+    if opt.q_min:
+        from pncdolfinx.optimize.evaluate import SidebandEvaluator, sideband_frequencies
+
+        freqs += list(sideband_frequencies(opt.W, opt.q_min))
+    built = _shared_setup(lambda W: cls(c, opt.polarization, W, **kw), freqs, comm, world,
+                          shared=opt.evaluator != "full")
     if not opt.q_min:
-        return main
-    from pncdolfinx.optimize.evaluate import SidebandEvaluator, sideband_frequencies
-
-    sides = [cls(c, opt.polarization, W, **kw) for W in sideband_frequencies(opt.W, opt.q_min)]
-    return SidebandEvaluator(main, sides, q_min=opt.q_min)
+        return built[0]
+    return SidebandEvaluator(built[0], built[1:], q_min=opt.q_min)
 
 
-def evaluator_factory(cache=None):
-    """The ``evaluator_factory`` of :func:`run_optimization` that ``pnc optimize`` uses."""
+def _shared_setup(build, freqs: list[float], group, world, *, shared: bool) -> list:
+    """``build(W)`` for every W, the condensations shared out among the evaluation groups.
+
+    With several groups on ``world``, group k first builds the frequencies k, k + n, ...
+    (their condensations go to the cache), all groups wait for each other, and then build
+    the rest, which read the cache. An error in any group's share is raised on every rank
+    (no rank is left waiting).
+    """
+    n_groups = world.size // group.size if (shared and world is not None) else 1
+    if n_groups <= 1:
+        return [build(W) for W in freqs]
+    color = world.rank // group.size
+    built: dict[int, object] = {}
+    error = None
+    try:
+        for i, W in enumerate(freqs):
+            if i % n_groups == color:
+                built[i] = build(W)
+    except Exception as e:  # re-raised below, once the other groups know
+        error = e
+    errors = world.allgather(None if error is None else
+                             (isinstance(error, ParameterError), str(error)))
+    if error is not None:
+        raise error
+    first = next((e for e in errors if e is not None), None)
+    if first is not None:  # the same message on every rank, bad input still a clean error
+        bad_input, msg = first
+        raise ParameterError(msg) if bad_input else RuntimeError(
+            f"another evaluation group failed to set up its condensations: {msg}")
+    return [built[i] if i in built else build(W) for i, W in enumerate(freqs)]
+
+
+def evaluator_factory(cache=None, world=None):
+    """The ``evaluator_factory`` of :func:`run_optimization` that ``pnc optimize`` uses.
+
+    ``world``: all ranks of the run, whose groups then share the condensations out
+    (:func:`make_evaluator`).
+    """
 
     def factory(cfg, opt: Optimization, group, N: int):
-        return make_evaluator(cfg, opt, group, N, cache=cache)
+        return make_evaluator(cfg, opt, group, N, cache=cache, world=world)
 
     return factory
 
@@ -286,7 +331,9 @@ def _setup_note(evaluator) -> str:
 
     The sidebands' condensations count too; empty for an evaluator without any.
     """
-    parts = [evaluator, getattr(evaluator, "main", None), *getattr(evaluator, "sides", [])]
+    # a wrapper of the target and its sidebands hands its main's info on: count the parts
+    parts = ([evaluator.main, *getattr(evaluator, "sides", [])] if hasattr(evaluator, "main")
+             else [evaluator])
     info = [p.precompute_info for p in parts if hasattr(p, "precompute_info")]
     if not info:
         return ""

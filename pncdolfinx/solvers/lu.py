@@ -14,7 +14,8 @@ from pncdolfinx import _stack  # noqa: F401  (must precede petsc4py)
 
 from petsc4py import PETSc
 
-__all__ = ["PatternLU", "mumps_ksp", "mumps_lu", "mumps_solve", "scipy_to_petsc"]
+__all__ = ["PatternLU", "is_symmetric", "mumps_ksp", "mumps_lu", "mumps_solve",
+           "scipy_to_petsc"]
 
 
 def mumps_ksp(ksp, *, operator=None, prefix: str | None = None):
@@ -38,12 +39,29 @@ def scipy_to_petsc(A, comm=None):
     return M
 
 
-def mumps_lu(A):
-    """A serial PETSc matrix of a scipy CSR matrix and its MUMPS LU (factored)."""
+def mumps_lu(A, *, symmetric: bool = False):
+    """A serial PETSc matrix of a scipy CSR matrix and its MUMPS LU (factored).
+
+    ``symmetric``: A is complex symmetric (A^T = A, as every operator K - omega^2 M of the
+    package, PML included): MUMPS factors it as L D L^T, about half the memory and work.
+    """
     M = scipy_to_petsc(A.tocsr())
+    if symmetric:
+        M.setOption(PETSc.Mat.Option.SYMMETRIC, True)
+        M.setOption(PETSc.Mat.Option.SYMMETRY_ETERNAL, True)
     ksp = mumps_ksp(PETSc.KSP().create(PETSc.COMM_SELF), operator=M)
+    if symmetric:
+        ksp.getPC().setType(PETSc.PC.Type.CHOLESKY)
+        ksp.getPC().setFactorSolverType("mumps")
     ksp.setUp()
     return M, ksp
+
+
+def is_symmetric(A, rtol: float = 1e-12) -> bool:
+    """Whether a scipy sparse matrix equals its transpose (no conjugation) to ``rtol``."""
+    scale = abs(A).max() if A.nnz else 0.0
+    D = (A - A.T).tocsr()
+    return D.nnz == 0 or abs(D).max() <= rtol * scale
 
 
 def mumps_solve(A, b: np.ndarray) -> np.ndarray:
