@@ -314,7 +314,7 @@ def study(res: Path, cases: list[tuple[str, str, str]]) -> tuple[dict, str] | No
     for label, folder, paper in cases:
         run = res / folder
         if not (run / "result.json").exists():
-            rows.append(f"| {label} | {paper} | not run | | | | | |")
+            rows.append(f"| {label} | {paper} | not run | | | | | | |")
             continue
         result, gens = _ga_run(run, folder)
         conv = run / "converge" / "converge.json"
@@ -324,14 +324,16 @@ def study(res: Path, cases: list[tuple[str, str, str]]) -> tuple[dict, str] | No
                           "evaluations": result["evaluations"], "optimizer": model}
         rows.append(f"| {label} | {paper} | {' + '.join(map(str, gens))} | "
                     f"{result['best_fitness']:.4g} | "
-                    + (f"{d['W0']:.7f} | {100 * d['efficiency']:.1f}% | "
+                    + (f"{d['W0']:.7f} | {_fmt(d.get('offset_linewidths'), '+.2f')} | "
+                       f"{100 * d['efficiency']:.1f}% | "
                        f"{d['Q_fwhm']:,.0f}{' (!)' if d.get('flagged') else ''} | "
                        f"{_fmt(d.get('Q_eigen'), ',.0f')} |" if d else
-                       ("no dip | | | |" if model else "not solved | | | |")))
+                       ("no dip | | | | |" if model else "not solved | | | | |")))
     if not numbers:
         return None
-    table = ("| case | paper | generations | best fitness | dip W0 | drop | Q (FWHM) "
-             "| Q (eigen) |\n|---|---|---|---|---|---|---|---|\n" + "\n".join(rows))
+    table = ("| case | paper | generations | best fitness | dip W0 | offset (linewidths) "
+             "| drop | Q (FWHM) | Q (eigen) |\n|---|---|---|---|---|---|---|---|---|\n"
+             + "\n".join(rows))
     for label, folder, _ in cases:
         for src, name, alt in ((res / folder / "best_design.png", f"{folder}-design.png",
                                 "design"),
@@ -375,7 +377,7 @@ def raising(res: Path) -> tuple[dict, str] | None:
     for label, folder, paper in cases:
         path = res / folder / "spectrum.json"
         if not path.exists():
-            rows.append(f"| {label} | {paper} | not run | | | | | |")
+            rows.append(f"| {label} | {paper} | not run | | | | | | |")
             continue
         spec = json.loads(path.read_text())
         pk = _peak(spec)
