@@ -208,9 +208,10 @@ class CondensedEvaluator(Evaluator):
         """S, g and the monitors' responses from one factorization of A_II.
 
         The exterior operator is complex symmetric (PML included), so A_II is factored as
-        L D L^T (half the memory of LU; checked, LU otherwise). The Gamma columns are solved
-        ``chunk`` at a time, fewer when a dense block of right-hand sides would exceed
-        ``block_bytes`` (a large in-plane exterior has millions of interior dofs).
+        L D L^T (checked; LU otherwise). The Gamma columns are solved ``chunk`` at a time,
+        fewer when a dense block of right-hand sides would exceed ``block_bytes``: on the
+        paper's in-plane exterior (1e6 dofs) blocks of 64 took about 3 GB, and the set-up
+        peaked at 8.7 GB a rank, 5.0 GB with these blocks (``pnc optimize`` of Fig. 10).
         """
         from petsc4py import PETSc
 

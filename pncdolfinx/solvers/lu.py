@@ -43,7 +43,9 @@ def mumps_lu(A, *, symmetric: bool = False):
     """A serial PETSc matrix of a scipy CSR matrix and its MUMPS LU (factored).
 
     ``symmetric``: A is complex symmetric (A^T = A, as every operator K - omega^2 M of the
-    package, PML included): MUMPS factors it as L D L^T, about half the memory and work.
+    package, PML included): MUMPS factors it as L D L^T (measured on the paper's in-plane
+    exterior, 1e6 dofs, solved for its 960 Gamma columns: 13% less peak memory, the same
+    time; ``benchmarks/condensation.py``).
     """
     M = scipy_to_petsc(A.tocsr())
     if symmetric:
