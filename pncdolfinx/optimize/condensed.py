@@ -224,8 +224,8 @@ class CondensedEvaluator(Evaluator):
         A_GI = A[self.gamma][:, interior].tocsr()
         A_GG = A[self.gamma][:, self.gamma].toarray()
         A_II = A[interior][:, interior].tocsr()
-        symmetric = is_symmetric(A)
         del A  # the full operator: only its blocks are needed from here
+        symmetric = is_symmetric(A_II)  # the matrix MUMPS factors
         M, ksp = _mumps_lu(A_II, symmetric=symmetric)
         del A_II  # MUMPS holds its own copy
         self.precompute_factorization = "LDL^T" if symmetric else "LU"
