@@ -73,6 +73,35 @@ def test_glued_device_sweeps_the_optimizers_discretization(pol, mesh_cache):
     assert q["cavity_energy"] == pytest.approx(full["cavity_energy"], rel=1e-3)
 
 
+def test_glued_device_keeps_only_what_its_sweep_needs(mesh_cache):
+    """The evaluator frees its exterior's K and M once condensed (and the glued device once
+    glued), the reference's factors go after each frequency: the answers stay the same;
+    the glued modes (L D L^T shift-invert) are the LU ones."""
+    from mpi4py import MPI
+
+    from pncdolfinx.solvers.modes import eigenpairs
+
+    w = W["sh"]
+    ev = CondensedEvaluator(tiny_filter(30), "sh", w, cache=mesh_cache)
+    assert ev.ext._K is None and ev.ext._M is None
+    d = ev.prepare(feasible(30, 1, seed=3)[0])[0]
+    E, _ = ev.glued_solve(d)  # assembles the exterior again
+    assert ev.evaluate(d).E == pytest.approx(E, rel=1e-8)
+    dev = ev.glued_device(d)
+    assert ev.ext._K is None
+    for _ in range(2):  # the reference factored afresh at each frequency
+        q = dev.evaluate(w)
+        assert dev.reference._lu is None
+        assert q["E"] == pytest.approx(E, rel=1e-8)
+        assert q["E_ref"] == pytest.approx(ev.E_ref, rel=1e-8)
+    lu = [om for om, _ in eigenpairs(dev._petsc(dev._kd), dev._petsc(dev._md),
+                                     MPI.COMM_SELF, w, nev=3)]
+    modes = dev.modes(w, nev=3)
+    assert len(modes) == len(lu)
+    for m in modes:
+        assert min(abs(m.omega - om) for om in lu) <= 1e-9 * abs(m.omega)
+
+
 def test_precomputation_is_cached(mesh_cache):
     a = CondensedEvaluator(tiny_filter(30), "sh", W["sh"], cache=mesh_cache)
     b = CondensedEvaluator(tiny_filter(30), "sh", W["sh"], cache=mesh_cache)

@@ -82,11 +82,19 @@ def test_operator_is_complex_symmetric_and_factor_reusable(strip):
     At.axpy(-1.0, A)
     assert At.norm() < 1e-12 * A.norm()
     assert np.abs(A.getDiagonal().array.imag).max() > 0  # the PML really is complex
-    u = hp.solve(om)
-    lu = hp.factor(om)
+    assert hp.symmetric()
+    u = hp.solve(om)  # L D L^T, since A^T = A
+    assert hp._lu.ksp.getPC().getType() == "cholesky"
+    lu = hp.factor(om)  # LU
+    assert lu.ksp.getPC().getType() == "lu"
     x = u.x.petsc_vec.duplicate()
     lu.solve(hp.b, x)
     assert np.allclose(x.array, u.x.petsc_vec.array, rtol=1e-10, atol=1e-14)
+    hp.free_factors()  # the next solve factors again
+    assert np.allclose(hp.solve(om).x.array, u.x.array, rtol=1e-12, atol=1e-14)
+    hp.free_operators()  # assembled again by the next solve
+    assert hp._K is None and hp._M is None
+    assert np.allclose(hp.solve(om).x.array, u.x.array, rtol=1e-12, atol=1e-14)
 
 
 def test_bad_input(strip):

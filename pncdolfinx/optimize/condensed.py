@@ -143,6 +143,10 @@ class CondensedEvaluator(Evaluator):
             self.precompute_info = {"cached": False,
                                     "factorization": self.precompute_factorization}
         self.precompute_info["seconds"] = time.perf_counter() - t0
+        # the evaluations need the condensation only: the exterior's K and M (1.5 GB each on
+        # the in-plane locally resonant device, and a GA stage holds three evaluators a
+        # rank) are assembled again when a glued solve asks for them
+        self.ext.free_operators()
         import tempfile
 
         self.scratch = tempfile.mkdtemp(prefix="pnc-cavities-")
@@ -456,8 +460,18 @@ class GluedDevice:
         self.K_c, self.M_c, bnd, match, inner, self.V_c = ev._cavity_matrices(
             np.asarray(design))
         self.glue = _Glue(ev, bnd, match, inner)
-        self.K_e, self.M_e = _to_scipy(ev.ext.K), _to_scipy(ev.ext.M)
-        self._lu = self._KM = None
+        # the glued K and M, kept as one CSR pattern and two value arrays: on the in-plane
+        # locally resonant device (2.4e6 dofs) each whole-device matrix copy is ~1.5 GB
+        K, M = (self.glue.matrix(_to_scipy(A_e), A_c) for A_e, A_c in
+                ((ev.ext.K, self.K_c), (ev.ext.M, self.M_c)))
+        pattern = (abs(K) + abs(M)).tocsr()
+        pattern.sort_indices()
+        self._kd, self._md = (_on_pattern(A, pattern) for A in (K, M))
+        del K, M
+        ev.ext.free_operators()  # (assembled again for the evaluator when it needs them)
+        self._indptr, self._indices = pattern.indptr, pattern.indices
+        del pattern
+        self._lu = None
         self.reference = None
         if reference:
             self.reference = reference_problem(ev.cfg, ev.polarization, comm=self.comm,
@@ -468,12 +482,15 @@ class GluedDevice:
         """Unknowns of the glued system."""
         return self.glue.size
 
-    def _glued(self) -> tuple[sp.csr_matrix, sp.csr_matrix]:
-        """The glued K and M (built once; the sweep's solves and eigensolves share them)."""
-        if self._KM is None:
-            self._KM = (self.glue.matrix(self.K_e, self.K_c),
-                        self.glue.matrix(self.M_e, self.M_c))
-        return self._KM
+    def _petsc(self, data: np.ndarray):
+        """A serial PETSc matrix of the glued pattern with these values."""
+        from petsc4py import PETSc
+
+        n = self.glue.size
+        A = PETSc.Mat().createAIJ(size=(n, n), csr=(self._indptr, self._indices, data),
+                                  comm=PETSc.COMM_SELF)
+        A.assemble()
+        return A
 
     def solve(self, omega: float) -> np.ndarray:
         """Glued solution at omega (exterior dofs first, then the cavity interior).
@@ -484,11 +501,7 @@ class GluedDevice:
         if self._lu is None:
             from pncdolfinx.solvers.lu import PatternLU
 
-            K, M = self._glued()
-            pattern = (abs(K) + abs(M)).tocsr()
-            pattern.sort_indices()
-            self._kd, self._md = (_on_pattern(A, pattern) for A in (K, M))
-            self._lu = PatternLU(pattern.indptr, pattern.indices, symmetric=True, amd=False)
+            self._lu = PatternLU(self._indptr, self._indices, symmetric=True, amd=False)
         self._lu.factor(self._kd - omega**2 * self._md)
         return self._lu.solve(self.glue.rhs(self.ev.ext.b.array))
 
@@ -502,15 +515,17 @@ class GluedDevice:
         """
         import dolfinx.fem
 
-        from pncdolfinx.solvers.lu import scipy_to_petsc
         from pncdolfinx.solvers.modes import _energy, eigenpairs, make_mode, rank_modes
 
-        K, M = (scipy_to_petsc(A) for A in self._glued())
+        if self._lu is not None:  # the sweep's factors: not beside the eigensolve's
+            self._lu.destroy()
+            self._lu = None
+        K, M = self._petsc(self._kd), self._petsc(self._md)
         ext = self.ev.ext
         physical = [g for g in ext.dm.cell_groups if not g.startswith("pml_")]
         modes = []
         try:
-            pairs = eigenpairs(K, M, self.comm, W_target, nev=nev)
+            pairs = eigenpairs(K, M, self.comm, W_target, nev=nev, symmetric=True)
         finally:
             K.destroy()
             M.destroy()
@@ -545,6 +560,9 @@ class GluedDevice:
         if self.reference is not None:
             out.update(measure(self.reference, self.reference.solve(om), om, "_ref",
                                output=family_of(self.ev.cfg).norm_port))
+            # its factors are not kept beside the glued system's to the next frequency (on
+            # the in-plane locally resonant device they are several GB each)
+            self.reference.free_factors()
         fc = dolfinx.fem.Function(self.V_c, name="u")
         fc.x.array[:] = u_c
         pixels = getattr(self.ev, "pixels", None)

@@ -46,11 +46,20 @@ BOUNDARY_KINDS = ("clamped", "free", "roller_x", "roller_y")
 
 
 class Factorization:
-    """An LU factorization of A(omega) (MUMPS), reusable for many right-hand sides."""
+    """An LU factorization of A(omega) (MUMPS), reusable for many right-hand sides.
 
-    def __init__(self, A, comm, *, prefix: str = "pnc_harmonic_"):
+    ``symmetric``: A^T = A (no conjugation), as K - omega^2 M with a PML: MUMPS factors it as
+    L D L^T, about half the memory of the LU (the factors are the sweep's peak).
+    """
+
+    def __init__(self, A, comm, *, prefix: str = "pnc_harmonic_", symmetric: bool = False):
         self.A = A
         self.ksp = mumps_ksp(PETSc.KSP().create(comm), operator=A, prefix=prefix)
+        if symmetric:
+            A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
+            A.setOption(PETSc.Mat.Option.SYMMETRY_ETERNAL, True)
+            self.ksp.getPC().setType(PETSc.PC.Type.CHOLESKY)
+            self.ksp.getPC().setFactorSolverType("mumps")
         self.ksp.setFromOptions()
 
     def refactor(self) -> None:
@@ -113,10 +122,9 @@ class HarmonicProblem:
             k, m = inplane_forms(u, v, self.lam, self.sx, self.sy, dx)
         self._k_form, self._m_form = k, m
         self.bcs = self._boundary_conditions(boundary or {"outer": "clamped"})
-        self.K = dolfinx.fem.petsc.assemble_matrix(dolfinx.fem.form(k), bcs=self.bcs)
-        self.K.assemble()
-        self.M = dolfinx.fem.petsc.assemble_matrix(dolfinx.fem.form(m), bcs=self.bcs, diag=0.0)
-        self.M.assemble()
+        self._compiled = (dolfinx.fem.form(k), dolfinx.fem.form(m))
+        self._K = self._M = None
+        self._assemble()
         self.b = self._load(force)
         self._A = None
         self._lu: Factorization | None = None
@@ -186,6 +194,47 @@ class HarmonicProblem:
             raise ParameterError(f"frequency omega = {omega!r} must lie in (0, inf)")
         return w.real if w.imag == 0 else w
 
+    def _assemble(self) -> None:
+        k, m = self._compiled
+        self._K = dolfinx.fem.petsc.assemble_matrix(k, bcs=self.bcs)
+        self._K.assemble()
+        self._M = dolfinx.fem.petsc.assemble_matrix(m, bcs=self.bcs, diag=0.0)
+        self._M.assemble()
+
+    @property
+    def K(self):
+        """Stiffness matrix (PETSc; assembled again when freed by :meth:`free_operators`)."""
+        if self._K is None:
+            self._assemble()
+        return self._K
+
+    @property
+    def M(self):
+        """Mass matrix (PETSc; assembled again when freed by :meth:`free_operators`)."""
+        if self._M is None:
+            self._assemble()
+        return self._M
+
+    def free_factors(self) -> None:
+        """Free the sweep's A(omega) and its factors (the next solve builds them again)."""
+        if self._lu is not None:
+            self._lu.ksp.destroy()
+        if self._A is not None:
+            self._A.destroy()
+        self._A = self._lu = None
+
+    def free_operators(self) -> None:
+        """Free K, M and the sweep's factors (assembled again when next asked for).
+
+        For a problem kept for its space, load and fluxes, as the condensed evaluator's
+        exterior once condensed.
+        """
+        self.free_factors()
+        for A in (self._K, self._M):
+            if A is not None:
+                A.destroy()
+        self._K = self._M = None
+
     def operator(self, omega: float):
         """A(omega) = K - omega^2 M (a new PETSc matrix)."""
         omega = self._check_omega(omega)
@@ -206,7 +255,7 @@ class HarmonicProblem:
             raise ParameterError(f"{self.dm.layout.name} has no 'source' line to drive it")
         if self._A is None:
             self._A = self.operator(omega)
-            self._lu = Factorization(self._A, self.comm)
+            self._lu = Factorization(self._A, self.comm, symmetric=self.symmetric())
         else:
             self.K.copy(self._A, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
             self._A.axpy(-(omega**2), self.M,
@@ -216,6 +265,18 @@ class HarmonicProblem:
         self._lu.solve(self.b if rhs is None else rhs, u.x.petsc_vec)
         u.x.scatter_forward()
         return u
+
+    def symmetric(self, rtol: float = 1e-12) -> bool:
+        """Whether K and M equal their transposes (no conjugation) to ``rtol`` of their size.
+
+        They do with every PML and boundary condition of the package (checked once per
+        problem, not assumed: a form that broke it would be factored as LU, not wrongly).
+        """
+        if getattr(self, "_symmetric", None) is None:
+            self._symmetric = all(
+                A.isSymmetric(rtol * max(A.norm(PETSc.NormType.INFINITY), 1e-300))
+                for A in (self.K, self.M))
+        return self._symmetric
 
     # ------------------------------------------------------------------ energy
     def _scalar(self, form) -> complex:

@@ -21,6 +21,7 @@ from pncdolfinx import _stack  # noqa: F401  (must precede dolfinx/petsc4py/slep
 import dolfinx
 import dolfinx.fem
 import ufl
+from petsc4py import PETSc
 from slepc4py import SLEPc
 
 from pncdolfinx.params import W_from_omega_hat, omega_hat_from_W
@@ -102,7 +103,7 @@ def complex_modes(problem, W_target: float, *, nev: int = 6,
                else [region] if isinstance(region, str) else list(region))
     modes = []
     for omega, x in eigenpairs(problem.K, problem.M, problem.comm, W_target, nev=nev,
-                               tol=tol, max_it=max_it):
+                               tol=tol, max_it=max_it, symmetric=problem.symmetric()):
         u = dolfinx.fem.Function(problem.V, name="mode")
         u.x.petsc_vec.array[:] = x
         u.x.scatter_forward()
@@ -117,7 +118,7 @@ def complex_modes(problem, W_target: float, *, nev: int = 6,
 
 
 def eigenpairs(K, M, comm, W_target: float, *, nev: int = 6, tol: float = 1e-10,
-               max_it: int = 300) -> list[tuple[complex, np.ndarray]]:
+               max_it: int = 300, symmetric: bool = False) -> list[tuple[complex, np.ndarray]]:
     """Eigenpairs K x = omega^2 M x nearest omega(W_target)^2 (shift-invert, MUMPS LU).
 
     Args:
@@ -128,6 +129,8 @@ def eigenpairs(K, M, comm, W_target: float, *, nev: int = 6, tol: float = 1e-10,
         nev: number of eigenpairs.
         tol: SLEPc relative tolerance.
         max_it: SLEPc iteration limit.
+        symmetric: K and M are complex symmetric (K^T = K, PML included): the shifted
+            operator is factored as L D L^T (about half the memory of its LU).
 
     Returns:
         ``(omega_hat, x)`` pairs, Re(omega_hat) >= 0, x the local part of the eigenvector.
@@ -150,7 +153,13 @@ def eigenpairs(K, M, comm, W_target: float, *, nev: int = 6, tol: float = 1e-10,
     st = eps.getST()
     st.setType(SLEPc.ST.Type.SINVERT)
     st.setShift(lam0)
-    mumps_ksp(st.getKSP())
+    ksp = mumps_ksp(st.getKSP())
+    if symmetric:
+        for A in (K, M):
+            A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
+            A.setOption(PETSc.Mat.Option.SYMMETRY_ETERNAL, True)
+        ksp.getPC().setType(PETSc.PC.Type.CHOLESKY)
+        ksp.getPC().setFactorSolverType("mumps")
     eps.setTolerances(tol, max_it)
     eps.setFromOptions()
     eps.solve()
