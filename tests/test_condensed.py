@@ -102,6 +102,34 @@ def test_glued_device_keeps_only_what_its_sweep_needs(mesh_cache):
         assert min(abs(m.omega - om) for om in lu) <= 1e-9 * abs(m.omega)
 
 
+def test_reference_energy_is_solved_once_per_model_and_frequency(tmp_path, monkeypatch):
+    from mpi4py import MPI
+
+    import pncdolfinx.spectrum as spectrum
+    from pncdolfinx.optimize.evaluate import reference_energy
+
+    w, one = W["sh"], MPI.COMM_SELF
+    E = reference_energy(tiny_filter(30), "sh", w, comm=one, cache=tmp_path)
+    assert len(list(tmp_path.glob("reference-*.json"))) == 1
+
+    def solve(*args, **kw):
+        raise AssertionError("solved again")
+
+    monkeypatch.setattr(spectrum, "reference_problem", solve)
+    assert reference_energy(tiny_filter(30), "sh", w, comm=one, cache=tmp_path) == E
+    for other in [dict(polarization="sh", W=w * 1.001), dict(polarization="inplane", W=w),
+                  dict(polarization="sh", W=w, cfg=cfg(30))]:  # another model
+        with pytest.raises(AssertionError, match="solved again"):
+            reference_energy(other.pop("cfg", tiny_filter(30)), comm=one, cache=tmp_path,
+                             **other)
+    monkeypatch.undo()
+    (path,) = tmp_path.glob("reference-*.json")
+    path.write_text("{")  # a damaged entry is solved again and mended
+    assert reference_energy(tiny_filter(30), "sh", w, comm=one, cache=tmp_path) == \
+        pytest.approx(E, rel=1e-12)
+    assert json.loads(path.read_text())["E"] == pytest.approx(E, rel=1e-12)
+
+
 def test_precomputation_is_cached(mesh_cache):
     a = CondensedEvaluator(tiny_filter(30), "sh", W["sh"], cache=mesh_cache)
     b = CondensedEvaluator(tiny_filter(30), "sh", W["sh"], cache=mesh_cache)

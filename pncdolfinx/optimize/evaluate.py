@@ -67,22 +67,55 @@ def objective_port(layout, port: str = ""):
     return p
 
 
+#: Bump when the reference energy's definition changes (invalidates cached values).
+_REFERENCE_FORMAT = 1
+
+
 def reference_energy(cfg: DeviceConfig, polarization: str, W: float, *, comm, cache=None):
     """E(W) of the normalization model: the incident power's mean flux over its Sigma.
 
     For the drop filter the reference device (a normal lattice cell in place of the
     cavity) at ``sigma_out``; for any family, the Sigma region of its normalization port.
+    The value is kept in the mesh cache (``reference-<key>.json``, keyed by the model's
+    geometry, resolution, material, PML, polarization and W): a GA stage's evaluators at W
+    and its sidebands, on every rank and every resume, solve the reference device once (on
+    the in-plane locally resonant device, 2.4e6 dofs, about a minute each).
     """
-    from pncdolfinx.geometry.devices import family_of
+    import hashlib
+    import json
+    import os
+    import tempfile
+
+    from pncdolfinx.geometry.devices import normalization_layout
+    from pncdolfinx.meshing import cache_dir
     from pncdolfinx.spectrum import reference_problem
 
+    layout, norm = normalization_layout(cfg)
+    port = objective_port(layout, norm)
+    blob = json.dumps({"layout": layout.geometry_key(), "port": port.key(),
+                       "res": asdict(cfg.resolution), "mat": asdict(cfg.material),
+                       "pml": asdict(cfg.pml), "pol": polarization, "W": float(W),
+                       "format": _REFERENCE_FORMAT}, sort_keys=True, default=float)
+    folder = cache_dir(cache)
+    path = folder / f"reference-{hashlib.sha256(blob.encode()).hexdigest()[:20]}.json"
+    if path.exists():
+        try:
+            return float(json.loads(path.read_text())["E"])
+        except (ValueError, KeyError, TypeError):
+            pass  # a damaged entry: solve again and overwrite it
     omega = float(omega_hat_from_W(W))
     hp = reference_problem(cfg, polarization, comm=comm, cache=cache)
-    port = objective_port(hp.dm.layout, family_of(cfg).norm_port)
     E = hp.area_flux(hp.solve(omega), omega, port.region, port.normal)
+    hp.free_operators()
     if not E > 0:
         raise ParameterError(f"the reference guide carries no power at W = {W} "
                              f"(E = {E:.3g}): is W on a guided branch?")
+    if comm.rank == 0:  # atomic: evaluation groups may write the same entry at once
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".reference-", suffix=".tmp")
+        with os.fdopen(fd, "w") as f:
+            json.dump({"E": E, "W": float(W), "polarization": polarization}, f)
+        os.replace(tmp, path)
     return E
 
 
