@@ -46,7 +46,7 @@ BOUNDARY_KINDS = ("clamped", "free", "roller_x", "roller_y")
 
 
 class Factorization:
-    """An LU factorization of A(omega) (MUMPS), reusable for many right-hand sides.
+    """A factorization of A(omega) (MUMPS LU, or L D L^T), reusable for many right-hand sides.
 
     ``symmetric``: A^T = A (no conjugation), as K - omega^2 M with a PML: MUMPS factors it as
     L D L^T, about half the memory of the LU (the factors are the sweep's peak).
