@@ -97,6 +97,18 @@ def test_operator_is_complex_symmetric_and_factor_reusable(strip):
     assert np.allclose(hp.solve(om).x.array, u.x.array, rtol=1e-12, atol=1e-14)
 
 
+def test_an_operator_that_is_not_symmetric_is_factored_as_lu(strip):
+    hp = HarmonicProblem(strip, polarization="sh", lam_hat=LAM, boundary=ENDS)
+    assert hp.symmetric()
+    K = hp.K
+    K.setValue(0, 1, 1e-3 * K.norm(), addv=True)  # one entry without its mirror
+    K.assemble()
+    hp._symmetric = None
+    assert not hp.symmetric()
+    hp.solve(omega_hat_from_W(0.5))
+    assert hp._lu.ksp.getPC().getType() == "lu"
+
+
 def test_bad_input(strip):
     hp = HarmonicProblem(strip, polarization="sh", lam_hat=LAM, boundary=ENDS)
     for om in (0.0, -1.0, float("inf"), float("nan")):
