@@ -27,9 +27,8 @@ in the mesh cache, so a resumed run does not redo it.
 from __future__ import annotations
 
 import hashlib
-import json
 import time
-from dataclasses import asdict, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +36,7 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from pncdolfinx.geometry.devices import device_layout
-from pncdolfinx.optimize.evaluate import Evaluation, Evaluator, reference_energy
+from pncdolfinx.optimize.evaluate import Evaluation, Evaluator, model_key, reference_energy
 from pncdolfinx.params import DeviceConfig, ParameterError, omega_hat_from_W
 from pncdolfinx.solvers.lu import mumps_lu as _mumps_lu
 from pncdolfinx.solvers.lu import mumps_solve as _mumps_solve
@@ -200,13 +199,9 @@ class CondensedEvaluator(Evaluator):
         return rows, B_E[rows][:, rows], B_out[rows][:, rows], area
 
     def _key(self) -> str:
-        blob = json.dumps({"layout": self.ext_layout.geometry_key(), "port": self.port.key(),
-                           "res": asdict(self.cfg.resolution),
-                           "mat": asdict(self.cfg.material), "pml": asdict(self.cfg.pml),
-                           "pol": self.polarization, "W": self.W, "format": _PRECOMPUTE_FORMAT,
-                           **({"q_smooth": self.q_smooth} if self.q_smooth else {})},
-                          sort_keys=True, default=float)
-        return hashlib.sha256(blob.encode()).hexdigest()[:20]
+        return model_key(self.ext_layout, self.port, self.cfg, self.polarization, self.W,
+                         format=_PRECOMPUTE_FORMAT,
+                         **({"q_smooth": self.q_smooth} if self.q_smooth else {}))
 
     def _precompute(self, chunk: int = 64, block_bytes: float = 2.5e8) -> None:
         """S, g and the monitors' responses from one factorization of A_II.
@@ -484,13 +479,10 @@ class GluedDevice:
 
     def _petsc(self, data: np.ndarray):
         """A serial PETSc matrix of the glued pattern with these values."""
-        from petsc4py import PETSc
+        from pncdolfinx.solvers.lu import scipy_to_petsc
 
         n = self.glue.size
-        A = PETSc.Mat().createAIJ(size=(n, n), csr=(self._indptr, self._indices, data),
-                                  comm=PETSc.COMM_SELF)
-        A.assemble()
-        return A
+        return scipy_to_petsc(sp.csr_matrix((data, self._indices, self._indptr), shape=(n, n)))
 
     def solve(self, omega: float) -> np.ndarray:
         """Glued solution at omega (exterior dofs first, then the cavity interior).

@@ -71,6 +71,22 @@ def objective_port(layout, port: str = ""):
 _REFERENCE_FORMAT = 1
 
 
+def model_key(layout, port, cfg: DeviceConfig, polarization: str, W: float, **extra) -> str:
+    """Content hash of a cached solve's inputs (the mesh cache's precomputations).
+
+    The model's geometry, the port it measures, the resolution, material and PML of
+    ``cfg``, the polarization, W and ``extra`` (e.g. the entry's format).
+    """
+    import hashlib
+    import json
+
+    blob = json.dumps({"layout": layout.geometry_key(), "port": port.key(),
+                       "res": asdict(cfg.resolution), "mat": asdict(cfg.material),
+                       "pml": asdict(cfg.pml), "pol": polarization, "W": W, **extra},
+                      sort_keys=True, default=float)
+    return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+
 def reference_energy(cfg: DeviceConfig, polarization: str, W: float, *, comm, cache=None):
     """E(W) of the normalization model: the incident power's mean flux over its Sigma.
 
@@ -81,7 +97,6 @@ def reference_energy(cfg: DeviceConfig, polarization: str, W: float, *, comm, ca
     and its sidebands, on every rank and every resume, solve the reference device once (on
     the in-plane locally resonant device, 2.4e6 dofs, about a minute each).
     """
-    import hashlib
     import json
     import os
     import tempfile
@@ -92,12 +107,9 @@ def reference_energy(cfg: DeviceConfig, polarization: str, W: float, *, comm, ca
 
     layout, norm = normalization_layout(cfg)
     port = objective_port(layout, norm)
-    blob = json.dumps({"layout": layout.geometry_key(), "port": port.key(),
-                       "res": asdict(cfg.resolution), "mat": asdict(cfg.material),
-                       "pml": asdict(cfg.pml), "pol": polarization, "W": float(W),
-                       "format": _REFERENCE_FORMAT}, sort_keys=True, default=float)
+    key = model_key(layout, port, cfg, polarization, float(W), format=_REFERENCE_FORMAT)
     folder = cache_dir(cache)
-    path = folder / f"reference-{hashlib.sha256(blob.encode()).hexdigest()[:20]}.json"
+    path = folder / f"reference-{key}.json"
     if path.exists():
         try:
             return float(json.loads(path.read_text())["E"])

@@ -54,12 +54,8 @@ class Factorization:
 
     def __init__(self, A, comm, *, prefix: str = "pnc_harmonic_", symmetric: bool = False):
         self.A = A
-        self.ksp = mumps_ksp(PETSc.KSP().create(comm), operator=A, prefix=prefix)
-        if symmetric:
-            A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
-            A.setOption(PETSc.Mat.Option.SYMMETRY_ETERNAL, True)
-            self.ksp.getPC().setType(PETSc.PC.Type.CHOLESKY)
-            self.ksp.getPC().setFactorSolverType("mumps")
+        self.ksp = mumps_ksp(PETSc.KSP().create(comm), operator=A, prefix=prefix,
+                             symmetric=symmetric)
         self.ksp.setFromOptions()
 
     def refactor(self) -> None:

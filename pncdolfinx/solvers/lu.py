@@ -14,19 +14,33 @@ from pncdolfinx import _stack  # noqa: F401  (must precede petsc4py)
 
 from petsc4py import PETSc
 
-__all__ = ["PatternLU", "is_symmetric", "mumps_ksp", "mumps_lu", "mumps_solve",
+__all__ = ["PatternLU", "is_symmetric", "mark_symmetric", "mumps_ksp", "mumps_lu", "mumps_solve",
            "scipy_to_petsc"]
 
 
-def mumps_ksp(ksp, *, operator=None, prefix: str | None = None):
-    """Make ``ksp`` a direct solve: PREONLY + LU by MUMPS (its operator set when given)."""
+def mark_symmetric(*matrices) -> None:
+    """Tell PETSc these matrices equal their transposes (no conjugation), for good."""
+    for A in matrices:
+        A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
+        A.setOption(PETSc.Mat.Option.SYMMETRY_ETERNAL, True)
+
+
+def mumps_ksp(ksp, *, operator=None, prefix: str | None = None, symmetric: bool = False):
+    """Make ``ksp`` a direct solve: PREONLY + LU by MUMPS (its operator set when given).
+
+    ``symmetric``: the operator is complex symmetric (A^T = A, as every K - omega^2 M of the
+    package, PML included): MUMPS factors it as L D L^T (Cholesky), about half the memory of
+    its LU; the operator given here is marked symmetric.
+    """
     if prefix is not None:
         ksp.setOptionsPrefix(prefix)
     if operator is not None:
+        if symmetric:
+            mark_symmetric(operator)
         ksp.setOperators(operator)
     ksp.setType(PETSc.KSP.Type.PREONLY)
     pc = ksp.getPC()
-    pc.setType(PETSc.PC.Type.LU)
+    pc.setType(PETSc.PC.Type.CHOLESKY if symmetric else PETSc.PC.Type.LU)
     pc.setFactorSolverType("mumps")
     return ksp
 
@@ -48,13 +62,7 @@ def mumps_lu(A, *, symmetric: bool = False):
     time; ``benchmarks/condensation.py``).
     """
     M = scipy_to_petsc(A.tocsr())
-    if symmetric:
-        M.setOption(PETSc.Mat.Option.SYMMETRIC, True)
-        M.setOption(PETSc.Mat.Option.SYMMETRY_ETERNAL, True)
-    ksp = mumps_ksp(PETSc.KSP().create(PETSc.COMM_SELF), operator=M)
-    if symmetric:
-        ksp.getPC().setType(PETSc.PC.Type.CHOLESKY)
-        ksp.getPC().setFactorSolverType("mumps")
+    ksp = mumps_ksp(PETSc.KSP().create(PETSc.COMM_SELF), operator=M, symmetric=symmetric)
     ksp.setUp()
     return M, ksp
 
@@ -106,14 +114,9 @@ class PatternLU:
                                        comm=PETSc.COMM_SELF)
         self.A.assemble()
         self.symmetric = symmetric
-        if symmetric:
-            self.A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
-            self.A.setOption(PETSc.Mat.Option.SYMMETRY_ETERNAL, True)
-        self.ksp = mumps_ksp(PETSc.KSP().create(PETSc.COMM_SELF), operator=self.A)
+        self.ksp = mumps_ksp(PETSc.KSP().create(PETSc.COMM_SELF), operator=self.A,
+                             symmetric=symmetric)
         pc = self.ksp.getPC()
-        if symmetric:
-            pc.setType(PETSc.PC.Type.CHOLESKY)
-            pc.setFactorSolverType("mumps")
         pc.setFactorSetUpSolverType()
         if amd:
             # approximate minimum degree: on the bordered cavity systems (a 2D mesh plus

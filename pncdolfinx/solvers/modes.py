@@ -21,11 +21,10 @@ from pncdolfinx import _stack  # noqa: F401  (must precede dolfinx/petsc4py/slep
 import dolfinx
 import dolfinx.fem
 import ufl
-from petsc4py import PETSc
 from slepc4py import SLEPc
 
 from pncdolfinx.params import W_from_omega_hat, omega_hat_from_W
-from pncdolfinx.solvers.lu import mumps_ksp
+from pncdolfinx.solvers.lu import mark_symmetric, mumps_ksp
 
 __all__ = ["Mode", "ModeNotFoundError", "complex_modes", "eigenpairs", "make_mode",
            "rank_modes"]
@@ -153,13 +152,9 @@ def eigenpairs(K, M, comm, W_target: float, *, nev: int = 6, tol: float = 1e-10,
     st = eps.getST()
     st.setType(SLEPc.ST.Type.SINVERT)
     st.setShift(lam0)
-    ksp = mumps_ksp(st.getKSP())
-    if symmetric:
-        for A in (K, M):
-            A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
-            A.setOption(PETSc.Mat.Option.SYMMETRY_ETERNAL, True)
-        ksp.getPC().setType(PETSc.PC.Type.CHOLESKY)
-        ksp.getPC().setFactorSolverType("mumps")
+    if symmetric:  # (the shifted operator K - sigma M is built by SLEPc from these)
+        mark_symmetric(K, M)
+    mumps_ksp(st.getKSP(), symmetric=symmetric)
     eps.setTolerances(tol, max_it)
     eps.setFromOptions()
     eps.solve()
