@@ -23,6 +23,7 @@ import numpy as np
 from pncdolfinx.analysis.poles import Pole, pole_points
 from pncdolfinx.analysis.reflection import fit_bloch_waves
 from pncdolfinx.analysis.spectra import Resonance, find_resonances, refinement_points
+from pncdolfinx.atomic import write_json
 from pncdolfinx.geometry.devices import device_layout, family_of, normalization_layout
 from pncdolfinx.params import DeviceConfig, Sweep, omega_hat_from_W
 
@@ -283,10 +284,7 @@ class Spectrum:
     def save(self, path: str | Path) -> Path:
         """Write ``spectrum.json``."""
         path = Path(path)
-        tmp = path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(self.to_dict(), indent=1))
-        tmp.replace(path)
-        return path
+        return write_json(path, self.to_dict())
 
 
 def _assemble(points: list[dict], polarization: str, sweep: Sweep, dofs: int,

@@ -113,7 +113,8 @@ def optimized(res: Path, fig: str, before: dict | None = None) -> tuple[dict, st
 
     Without the GA run's files (a fresh checkout: ``results/`` is not committed) but with a
     ``converge/converge.json`` of the committed design, the GA's numbers are kept from
-    ``before`` (the figure's entry of numbers.json) and the models are rebuilt.
+    ``before`` (the figure's entry of numbers.json), and so are the models this checkout's
+    ``converge.json`` does not hold (solved on another machine); the others are rebuilt.
     """
     run = res / fig
     conv = run / "converge" / "converge.json"
@@ -122,13 +123,15 @@ def optimized(res: Path, fig: str, before: dict | None = None) -> tuple[dict, st
         numbers = {"target": PAPER[fig]["W"], "fitness": result["best_fitness"],
                    "evaluations": result["evaluations"], "generations": gens,
                    "N": result["N"], "design": f"figures/paper/{fig}-design.txt"}
+        kept = {}
     elif conv.exists() and before and "fitness" in before:
         numbers = {k: before[k] for k in ("target", "fitness", "evaluations", "generations",
                                           "N", "design")}
+        kept = before.get("models", {})  # the committed design's models solved elsewhere
     else:
         return None
     paper = PAPER[fig]
-    models = json.loads(conv.read_text()) if conv.exists() else {}
+    models = {**kept, **(json.loads(conv.read_text()) if conv.exists() else {})}
     order = list(MODEL_NAMES)
     models = dict(sorted(models.items(),
                          key=lambda kv: order.index(kv[0]) if kv[0] in order else len(order)))
@@ -169,8 +172,9 @@ def optimized(res: Path, fig: str, before: dict | None = None) -> tuple[dict, st
         lines += [f"- {MODEL_NAMES.get(n, n)}: " + ", ".join(
             f"{c['W0']:.7f} (Q {c['Q']:,.0f})" for c in cm) for n, cm in several.items()]
     spec_path = run / "converge" / "optimizer" / "spectrum.json"
-    if spec_path.exists():  # every resonance of the optimizer's sweep (3c: R_A and R_B)
-        res_all = json.loads(spec_path.read_text()).get("resonances", [])
+    res_all = (json.loads(spec_path.read_text()).get("resonances", []) if spec_path.exists()
+               else (before or {}).get("resonances") if kept else None)
+    if res_all is not None:  # every resonance of the optimizer's sweep (3c: R_A and R_B)
         numbers["resonances"] = res_all
         if res_all:
             lines += ["", "Resonances in the optimizer's model's sweep: " + "; ".join(

@@ -30,6 +30,7 @@ def main(argv=None) -> int:
 
     from mpi4py import MPI
 
+    from pncdolfinx.atomic import write_json
     from pncdolfinx.config import load_config, load_study
     from pncdolfinx.optimize.convergence import refined
     from pncdolfinx.resonance import find_modes
@@ -61,9 +62,7 @@ def main(argv=None) -> int:
                       f"({100 * best.fraction:.1f}% in the cavity, "
                       f"{done[key]['seconds']:.0f} s)", flush=True)
                 out.mkdir(parents=True, exist_ok=True)
-                tmp = path.with_suffix(".tmp")
-                tmp.write_text(json.dumps(done, indent=1))
-                tmp.replace(path)
+                write_json(path, done)
     return 0
 
 

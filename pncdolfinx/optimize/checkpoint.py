@@ -18,16 +18,15 @@ damaged line (not JSON, or not matching its checksum) is left out and reported i
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from pncdolfinx.atomic import write_json, write_npz
 from pncdolfinx.optimize.ga import GeneticAlgorithm, _float_from_json, _float_to_json
 
 __all__ = [
@@ -50,16 +49,6 @@ class CheckpointError(ValueError):
 
 def _canonical(obj) -> str:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
-
-
-def _fsync_dir(folder: Path) -> None:
-    # make the rename durable; not possible on every platform / file system
-    with contextlib.suppress(OSError):
-        fd = os.open(folder, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
 
 
 def save_checkpoint(path, ga: GeneticAlgorithm, config_key: str, extra: dict | None = None):
@@ -90,20 +79,8 @@ def save_checkpoint(path, ga: GeneticAlgorithm, config_key: str, extra: dict | N
         "sha256": hashlib.sha256(body.encode()).hexdigest(),
         "content": content,
     }
-    text = json.dumps(payload, sort_keys=True, allow_nan=False)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-    _fsync_dir(path.parent)
-    return path
+    return write_json(path, payload, indent=None, durable=True, sort_keys=True,
+                      allow_nan=False)
 
 
 def load_checkpoint(path, config_key: str) -> dict[str, Any]:
@@ -180,9 +157,7 @@ def arrays_digest(arrays: dict, names) -> str:
 def save_npz_checked(path: Path, arrays: dict, names) -> None:
     """Write ``arrays`` to ``path`` with their digest, atomically (a per-process name, renamed)."""
     arrays = {k: np.asarray(v) for k, v in arrays.items()}
-    tmp = Path(path).with_suffix(f".{os.getpid()}.tmp.npz")
-    np.savez(tmp, sha256=arrays_digest(arrays, names), **arrays)
-    tmp.replace(path)
+    write_npz(path, sha256=arrays_digest(arrays, names), **arrays)
 
 
 def design_key(array) -> str:

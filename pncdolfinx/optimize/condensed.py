@@ -267,19 +267,16 @@ class CondensedEvaluator(Evaluator):
         return h.hexdigest()
 
     def _save(self, path: Path) -> None:
-        """Write the precomputation atomically under a name unique to this process.
+        """Write the precomputation atomically (:mod:`pncdolfinx.atomic`).
 
         Evaluation groups of one run may compute the same entry at once; each writes its
         own temporary file and renames it, so the last rename wins with a complete file.
         """
-        import os
-        import socket
+        from pncdolfinx.atomic import write_npz
 
         arrays = [getattr(self, k) for k in self._ARRAYS]
-        tmp = path.with_name(f"{path.stem}.{socket.gethostname()}-{os.getpid()}.tmp.npz")
-        np.savez(tmp, **dict(zip(self._ARRAYS, arrays, strict=True)),
-                 checksum=self._checksum(arrays))
-        tmp.replace(path)
+        write_npz(path, **dict(zip(self._ARRAYS, arrays, strict=True)),
+                  checksum=self._checksum(arrays))
 
     def _load(self, path: Path) -> bool:
         """Read a cached precomputation; False (and a warning) when it is corrupt."""

@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pncdolfinx.atomic import write_json
+
 __all__ = ["MODELS", "converge", "refined"]
 
 MODELS = ("optimizer", "remeshed", "p3", "h")
@@ -138,9 +140,7 @@ def refresh(outdir, W: float) -> dict:
             [s["mode"]] if s.get("mode") else [])
         done[name] = _summary(data, s.get("mode"), W, s["dofs"], s["seconds"], modes)
     _shifts(done)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(done, indent=1))
-    tmp.replace(path)
+    write_json(path, done)
     return done
 
 
@@ -222,9 +222,7 @@ def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progr
         done[name] = summary
         _shifts(done)
         if comm.rank == 0:
-            tmp = path.with_suffix(".tmp")
-            tmp.write_text(json.dumps(done, indent=1))
-            tmp.replace(path)
+            write_json(path, done)
         d = summary.get("dip")
         say(f"{name} ({summary['dofs']} dofs, {summary['solves']} solves, "
             f"{summary['seconds']:.0f} s): "

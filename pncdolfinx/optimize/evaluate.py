@@ -98,9 +98,8 @@ def reference_energy(cfg: DeviceConfig, polarization: str, W: float, *, comm, ca
     the in-plane locally resonant device, 2.4e6 dofs, about a minute each).
     """
     import json
-    import os
-    import tempfile
 
+    from pncdolfinx.atomic import write_json
     from pncdolfinx.geometry.devices import normalization_layout
     from pncdolfinx.meshing import cache_dir
     from pncdolfinx.spectrum import reference_problem
@@ -124,10 +123,7 @@ def reference_energy(cfg: DeviceConfig, polarization: str, W: float, *, comm, ca
                              f"(E = {E:.3g}): is W on a guided branch?")
     if comm.rank == 0:  # atomic: evaluation groups may write the same entry at once
         folder.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".reference-", suffix=".tmp")
-        with os.fdopen(fd, "w") as f:
-            json.dump({"E": E, "W": float(W), "polarization": polarization}, f)
-        os.replace(tmp, path)
+        write_json(path, {"E": E, "W": float(W), "polarization": polarization}, indent=None)
     return E
 
 

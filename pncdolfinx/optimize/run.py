@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pncdolfinx.atomic import write_json
 from pncdolfinx.geometry.design import decode, encode, gene_count
 from pncdolfinx.optimize.checkpoint import (
     CheckpointError,
@@ -312,10 +313,8 @@ def evaluator_factory(cache=None, world=None):
 
 def _write_history(out: Path, stage: int, N: int, history, timing, previous) -> None:
     """``history.json``: this stage's GA history and timings, and the completed stages."""
-    tmp = out / "history.json.tmp"
-    tmp.write_text(json.dumps({"stage": stage, "N": N, "history": history, "timing": timing,
-                               "previous": previous}, indent=1))
-    tmp.replace(out / "history.json")
+    write_json(out / "history.json", {"stage": stage, "N": N, "history": history,
+                                      "timing": timing, "previous": previous})
 
 
 def _split(comm, ranks_per_group: int):
