@@ -273,32 +273,55 @@ def same_cavity(res: Path, fig: str, cases: list[tuple[str, str, str]],
     ``source`` (the GA run of the cavity) stands for its own device (the remeshed P2 model
     of its converge run).
     """
-    rows, numbers = [], {}
+    rows, numbers, more = [], {}, []
     for label, folder, paper in cases:
+        lines = []  # every resonance of the sweep (the table shows the deepest dip)
         if folder == source:
             conv = res / source / "converge" / "converge.json"
             s = json.loads(conv.read_text()).get("remeshed") if conv.exists() else None
             mode = s["mode"] if s and s.get("mode") else None
+            modes = s.get("cavity_modes", []) if s else []
             dip = s.get("dip") if s else None
             if dip:
                 dip = {"W0": dip["W0"], "Q": dip["Q_fwhm"], "efficiency": dip["efficiency"]}
+            spec = res / source / "converge" / "remeshed" / "spectrum.json"
+            ran = s is not None
         else:
             mpath = res / folder / "mode.json"
-            best = json.loads(mpath.read_text())["best"] if mpath.exists() else None
-            mode = {"W0": best["W_real"], "Q": best["Q"], "fraction": best["fraction"]} \
-                if best else None
-            dip = _dip(res / folder / "spectrum.json")
-        if mode is None and dip is None:
+            got = json.loads(mpath.read_text()) if mpath.exists() else {}
+            modes = [{"W0": m["W_real"], "Q": m["Q"], "fraction": m["fraction"]}
+                     for m in got.get("modes", [])]
+            W = got.get("W_target", 0.0)  # the row's mode: the cavity's nearest the target
+            mode = min((m for m in modes if m["fraction"] >= 0.1),
+                       key=lambda m: abs(m["W0"] - W), default=None)
+            spec = res / folder / "spectrum.json"
+            dip = _dip(spec)
+            ran = mpath.exists() or spec.exists()
+        if spec.exists():
+            lines = json.loads(spec.read_text()).get("resonances", [])
+        if not ran:
             continue
-        numbers[label] = {"mode": mode, "dip": dip}
+        modes = [m for m in modes if m["fraction"] >= 0.1]  # the cavity's, not the guide's
+        numbers[label] = {"mode": mode, "dip": dip, "cavity_modes": modes, "resonances": lines}
+        if len(modes) > 1 or len(lines) > 1:
+            more.append(f"- {label}: cavity modes " + (", ".join(
+                f"{m['W0']:.7f} (Q {m['Q']:,.0f}, {100 * m['fraction']:.0f}% in the cavity)"
+                for m in modes) or "none") + "; sweep: " + ("; ".join(
+                    f"{'dip' if r['kind'] == 'dip' else 'peak'} at {r['W0']:.7f} (Q "
+                    f"{r['Q']:,.0f}, {'drop' if r['kind'] == 'dip' else 'raise'} "
+                    f"{100 * r['efficiency']:.1f}%)" for r in lines)
+                    or ("no resonance" if spec.exists() else "not run")))
         rows.append(f"| {label} | {paper} | "
                     + (f"{mode['W0']:.7f} | {mode['Q']:,.0f} | " if mode else "n/a | | ")
                     + (f"{dip['W0']:.7f} | {dip['Q']:,.0f} | {100 * dip['efficiency']:.1f}% |"
-                       if dip else "not run | | |"))
+                       if dip else ("no dip | | |" if spec.exists() else "not run | | |")))
     if not rows:
         return None
     table = ("| case | paper | cavity mode W0 | Q (eigen) | dip W0 | Q (FWHM) | drop |\n"
              "|---|---|---|---|---|---|---|\n" + "\n".join(rows))
+    if more:
+        table += ("\n\nEvery cavity mode (at least 10% of its energy in the cavity) and every "
+                  "resonance of the sweep:\n" + "\n".join(more))
     for label, folder, _ in cases:
         name = f"{fig}-{folder}-spectrum.png"
         pic = _png(res / folder / "spectrum.png", name) if folder != source else None
