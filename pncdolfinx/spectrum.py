@@ -404,7 +404,8 @@ def eigen_estimates(model, spec: Spectrum, *, nev: int = 4, known=()) -> None:
 
 
 def eigen_seeds(model, sweep: Sweep, resonances, *, nev: int = 4,
-                min_fraction: float = 0.1, too_sharp: list | None = None) -> list:
+                min_fraction: float = 0.1, too_sharp: list | None = None,
+                searched: list | None = None) -> list:
     """Cavity modes in the sweep's window: where the sampler must look, seen or not.
 
     The complex eigenfrequencies about the window's centre, about ``sweep.eigen_targets``
@@ -415,16 +416,22 @@ def eigen_seeds(model, sweep: Sweep, resonances, *, nev: int = 4,
     Cavity modes in the window whose Q exceeds ``sweep.max_q`` are not seeds; they are
     appended to ``too_sharp`` (when given), so that the caller can say so.
 
+    ``searched`` (when given): centres searched before, skipped (within 5% of the window);
+    the centres searched now are appended to it.
+
     Returns:
         The modes (each once), by frequency.
     """
     from pncdolfinx.solvers.modes import ModeNotFoundError
 
     span = sweep.W_max - sweep.W_min
-    targets = [0.5 * (sweep.W_min + sweep.W_max), *sweep.eigen_targets]
+    done = [] if searched is None else searched
+    targets = [t for t in (0.5 * (sweep.W_min + sweep.W_max), *sweep.eigen_targets)
+               if all(abs(t - o) > 0.05 * span for o in done)]
     for r in resonances:
-        if all(abs(r.W0 - t) > 0.05 * span for t in targets):
+        if all(abs(r.W0 - t) > 0.05 * span for t in [*done, *targets]):
             targets.append(r.W0)
+    done.extend(targets)
     def new(m, among) -> bool:  # not the same eigenvalue found again about another centre
         return all(abs(m.W.real - o.W.real) > 1e-3 * m.W.real / m.Q for o in among)
 
@@ -629,21 +636,45 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
 
     modes: list = []  # the cavity modes in the window, once computed
     too_sharp: list = []  # cavity modes in the window above max_q (reported, not sampled)
-    refine()
-    if sweep.eigen and hasattr(model, "modes"):
-        # the complex eigenfrequencies show the resonances no sample has come near yet
+    searched: list[float] = []  # the centres of the eigen searches so far
+
+    def seed() -> bool:
+        """Cavity modes about the centres not searched yet; sample the new ones first.
+
+        The complex eigenfrequencies show the resonances no sample has come near yet. Their
+        points go before the |T| refinement's, the narrowest first: the refinement finds a
+        broad line by itself, and would otherwise spend the budget on it (the Fig. 13 sweep:
+        all 30 solves on a Q 4e3 line, none in the FWHM of a Q 3e5 one beside it).
+        """
         spec = _assemble(points, sweep.polarization, sweep, model.dofs, 0.0, estimates=False)
         if progress:
             progress("complex eigenfrequencies in the window (seeds for the sampler)")
-        modes = eigen_seeds(model, sweep, spec.resonances, too_sharp=too_sharp)
+        fresh = [m for m in eigen_seeds(model, sweep, spec.resonances, too_sharp=too_sharp,
+                                        searched=searched)
+                 if all(abs(m.W.real - o.W.real) > 1e-3 * m.W.real / m.Q for o in modes)]
+        modes.extend(fresh)
+        modes.sort(key=lambda m: m.W.real)
         if progress:
-            for m in modes:
+            for m in fresh:
                 progress(f"  cavity mode W = {m.W.real:.7f}, Q = {m.Q:.4g}, "
                          f"{100 * m.fraction:.0f}% of its energy in the cavity")
+        for m in sorted(fresh, key=lambda m: -m.Q):
+            new = pole_points([p["W"] for p in points], _mode_poles([m], spec.W),
+                              min_samples=sweep.min_fwhm_samples)
+            run(new[(new >= sweep.W_min) & (new <= sweep.W_max)])
+        return bool(fresh)
+
+    if sweep.eigen and hasattr(model, "modes"):
+        seed()
+        refine()
+        if seed():  # about resonances the refinement found away from the first centres
+            refine()
+        if progress:
             for m in too_sharp:
                 progress(f"warning: cavity mode at W = {m.W.real:.7f} has Q = {m.Q:.4g}, "
                          f"above max_q = {sweep.max_q:g}: it is not resolved and the "
                          "spectrum shows no line there; raise [spectrum] max_q to resolve it")
+    else:
         refine()
     seconds = float(np.mean(timings)) if timings else 0.0
     spec = _assemble(points, sweep.polarization, sweep, model.dofs, seconds)

@@ -109,6 +109,26 @@ def test_complex_eigenfrequencies_seed_the_sampler():
     assert np.sum(np.abs(W - weak["W0"]) <= 0.5 * weak["fwhm"]) == 0
 
 
+def test_a_tight_budget_goes_to_the_known_modes_first():
+    """The eigenfrequencies are sampled before the |T| refinement spends the budget.
+
+    With 40 solves the |T| refinement alone would spend them all on the broad line (Q 1e4)
+    and leave the two sharp modes (Q 1e5, 3e5) with no sample in their FWHM (the Fig. 13
+    sweep did so); seeded first, the narrowest first, all three are resolved.
+    """
+    from pncdolfinx.params import DeviceConfig, Sweep
+    from pncdolfinx.spectrum import compute_spectrum
+
+    model = TwoPoleModel()
+    sweep = Sweep(polarization="sh", W_min=W0 * 0.997, W_max=W0 * 1.003, n_points=13,
+                  max_solves=40)
+    spec = compute_spectrum(DeviceConfig(), sweep, model=model)
+    assert model.solves <= 40
+    assert [m["Q"] for m in spec.modes] == pytest.approx([3e5, 1e4, 1e5])
+    assert all(m["resolved"] for m in spec.modes), spec.modes
+    assert model.eigensolves == 1  # the window's centre is not searched twice
+
+
 class _NoModes:
     """The same model without its eigenfrequencies."""
 
