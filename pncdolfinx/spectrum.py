@@ -405,7 +405,7 @@ def eigen_estimates(model, spec: Spectrum, *, nev: int = 4, known=()) -> None:
 
 def eigen_seeds(model, sweep: Sweep, resonances, *, nev: int = 4,
                 min_fraction: float = 0.1, too_sharp: list | None = None,
-                searched: list | None = None) -> list:
+                searched: list | None = None, announce=None) -> list:
     """Cavity modes in the sweep's window: where the sampler must look, seen or not.
 
     The complex eigenfrequencies about the window's centre, about ``sweep.eigen_targets``
@@ -417,7 +417,8 @@ def eigen_seeds(model, sweep: Sweep, resonances, *, nev: int = 4,
     appended to ``too_sharp`` (when given), so that the caller can say so.
 
     ``searched`` (when given): centres searched before, skipped (within 5% of the window);
-    the centres searched now are appended to it.
+    the centres searched now are appended to it, and passed to ``announce`` (when given and
+    there are any) before the search.
 
     Returns:
         The modes (each once), by frequency.
@@ -432,6 +433,9 @@ def eigen_seeds(model, sweep: Sweep, resonances, *, nev: int = 4,
         if all(abs(r.W0 - t) > 0.05 * span for t in [*done, *targets]):
             targets.append(r.W0)
     done.extend(targets)
+    if targets and announce is not None:
+        announce(targets)
+
     def new(m, among) -> bool:  # not the same eigenvalue found again about another centre
         return all(abs(m.W.real - o.W.real) > 1e-3 * m.W.real / m.Q for o in among)
 
@@ -647,10 +651,13 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
         all 30 solves on a Q 4e3 line, none in the FWHM of a Q 3e5 one beside it).
         """
         spec = _assemble(points, sweep.polarization, sweep, model.dofs, 0.0, estimates=False)
-        if progress:
-            progress("complex eigenfrequencies in the window (seeds for the sampler)")
+        def say(centres):
+            if progress:
+                progress("complex eigenfrequencies in the window (seeds for the sampler) "
+                         f"about {', '.join(f'{t:.7f}' for t in centres)}")
+
         fresh = [m for m in eigen_seeds(model, sweep, spec.resonances, too_sharp=too_sharp,
-                                        searched=searched)
+                                        searched=searched, announce=say)
                  if all(abs(m.W.real - o.W.real) > 1e-3 * m.W.real / m.Q for o in modes)]
         modes.extend(fresh)
         modes.sort(key=lambda m: m.W.real)
