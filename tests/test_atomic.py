@@ -20,6 +20,17 @@ def test_json_round_trip_and_overwrite(tmp_path):
     assert _left(tmp_path) == ["a.json"]
 
 
+def test_a_result_gets_the_mode_open_would_give_it(tmp_path):
+    import os
+
+    mask = os.umask(0o027)
+    try:
+        path = write_json(tmp_path / "a.json", {"x": 1})
+    finally:
+        os.umask(mask)
+    assert path.stat().st_mode & 0o777 == 0o640  # not mkstemp's private 0600
+
+
 def test_a_value_json_cannot_hold_leaves_the_previous_file(tmp_path):
     path = tmp_path / "a.json"
     write_json(path, {"x": 1})

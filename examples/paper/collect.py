@@ -256,12 +256,14 @@ def intensity(res: Path, fig: str = "fig06", source: str = "fig03b",
     return numbers, table
 
 
-def _dip(spec_path: Path) -> dict | None:
-    """The deepest dip of a saved spectrum."""
+def _dip(spec_path: Path, near: float | None = None) -> dict | None:
+    """The deepest dip of a saved spectrum (the one nearest ``near``, when given)."""
     if not spec_path.exists():
         return None
     dips = [r for r in json.loads(spec_path.read_text()).get("resonances", [])
             if r["kind"] == "dip"]
+    if near is not None and dips:
+        return min(dips, key=lambda r: abs(r["W0"] - near))
     return max(dips, key=lambda r: r["efficiency"]) if dips else None
 
 
@@ -295,7 +297,7 @@ def same_cavity(res: Path, fig: str, cases: list[tuple[str, str, str]],
             mode = min((m for m in modes if m["fraction"] >= 0.1),
                        key=lambda m: abs(m["W0"] - W), default=None)
             spec = res / folder / "spectrum.json"
-            dip = _dip(spec)
+            dip = _dip(spec, mode["W0"] if mode else None)  # the row's mode's line
             ran = mpath.exists() or spec.exists()
         if spec.exists():
             lines = json.loads(spec.read_text()).get("resonances", [])
@@ -303,13 +305,12 @@ def same_cavity(res: Path, fig: str, cases: list[tuple[str, str, str]],
             continue
         modes = [m for m in modes if m["fraction"] >= 0.1]  # the cavity's, not the guide's
         numbers[label] = {"mode": mode, "dip": dip, "cavity_modes": modes, "resonances": lines}
-        if len(modes) > 1 or len(lines) > 1:
+        if len(modes) > 1 or len([r for r in lines if r["kind"] == "dip"]) > 1:
             more.append(f"- {label}: cavity modes " + (", ".join(
                 f"{m['W0']:.7f} (Q {m['Q']:,.0f}, {100 * m['fraction']:.0f}% in the cavity)"
                 for m in modes) or "none") + "; sweep: " + ("; ".join(
-                    f"{'dip' if r['kind'] == 'dip' else 'peak'} at {r['W0']:.7f} (Q "
-                    f"{r['Q']:,.0f}, {'drop' if r['kind'] == 'dip' else 'raise'} "
-                    f"{100 * r['efficiency']:.1f}%)" for r in lines)
+                    f"dip at {r['W0']:.7f} (Q {r['Q']:,.0f}, drop {100 * r['efficiency']:.1f}%)"
+                    for r in lines if r["kind"] == "dip")  # (a maximum between two is no line)
                     or ("no resonance" if spec.exists() else "not run")))
         rows.append(f"| {label} | {paper} | "
                     + (f"{mode['W0']:.7f} | {mode['Q']:,.0f} | " if mode else "n/a | | ")
@@ -321,7 +322,7 @@ def same_cavity(res: Path, fig: str, cases: list[tuple[str, str, str]],
              "|---|---|---|---|---|---|---|\n" + "\n".join(rows))
     if more:
         table += ("\n\nEvery cavity mode (at least 10% of its energy in the cavity) and every "
-                  "resonance of the sweep:\n" + "\n".join(more))
+                  "dip of the sweep:\n" + "\n".join(more))
     for label, folder, _ in cases:
         name = f"{fig}-{folder}-spectrum.png"
         pic = _png(res / folder / "spectrum.png", name) if folder != source else None
