@@ -651,13 +651,8 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
         all 30 solves on a Q 4e3 line, none in the FWHM of a Q 3e5 one beside it).
         """
         spec = _assemble(points, sweep.polarization, sweep, model.dofs, 0.0, estimates=False)
-        def say(centres):
-            if progress:
-                progress("complex eigenfrequencies in the window (seeds for the sampler) "
-                         f"about {', '.join(f'{t:.7f}' for t in centres)}")
-
         fresh = [m for m in eigen_seeds(model, sweep, spec.resonances, too_sharp=too_sharp,
-                                        searched=searched, announce=say)
+                                        searched=searched, announce=announce)
                  if all(abs(m.W.real - o.W.real) > 1e-3 * m.W.real / m.Q for o in modes)]
         modes.extend(fresh)
         modes.sort(key=lambda m: m.W.real)
@@ -666,10 +661,15 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
                 progress(f"  cavity mode W = {m.W.real:.7f}, Q = {m.Q:.4g}, "
                          f"{100 * m.fraction:.0f}% of its energy in the cavity")
         for m in sorted(fresh, key=lambda m: -m.Q):
-            new = pole_points([p["W"] for p in points], _mode_poles([m], spec.W),
-                              min_samples=sweep.min_fwhm_samples)
+            W = [p["W"] for p in points]  # with the points of the sharper modes before it
+            new = pole_points(W, _mode_poles([m], W), min_samples=sweep.min_fwhm_samples)
             run(new[(new >= sweep.W_min) & (new <= sweep.W_max)])
         return bool(fresh)
+
+    def announce(centres) -> None:
+        if progress:
+            progress("complex eigenfrequencies in the window (seeds for the sampler) "
+                     f"about {', '.join(f'{t:.7f}' for t in centres)}")
 
     if sweep.eigen and hasattr(model, "modes"):
         seed()
