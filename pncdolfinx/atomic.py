@@ -29,10 +29,11 @@ def _fsync_dir(folder: Path) -> None:
             os.close(fd)
 
 
-def _umask() -> int:
+def file_mode() -> int:
+    """The mode ``open()`` gives a new file under the current umask (0o666 & ~umask)."""
     mask = os.umask(0o022)
     os.umask(mask)
-    return mask
+    return 0o666 & ~mask
 
 
 def _write(path, fill, *, binary: bool, durable: bool, suffix: str = ".tmp") -> Path:
@@ -40,7 +41,7 @@ def _write(path, fill, *, binary: bool, durable: bool, suffix: str = ".tmp") -> 
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
     try:
         # mkstemp makes the file private (0600); a result gets the mode open() would give it
-        os.fchmod(fd, 0o666 & ~_umask())
+        os.fchmod(fd, file_mode())
         with os.fdopen(fd, "wb" if binary else "w", encoding=None if binary else "utf-8") as f:
             fill(f)
             if durable:

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from pncdolfinx import _stack  # noqa: F401  (must precede dolfinx)
+from pncdolfinx.atomic import file_mode, write_json
 from pncdolfinx.geometry.layouts import OUTER_SIDES, Layout
 from pncdolfinx.params import Resolution
 
@@ -562,14 +563,17 @@ def _build_file(layout: Layout, resolution: Resolution, path: Path, verbose: boo
                                "ligaments (Resolution.ligament_elements) or use geometry_order=1")
         fd, tmp = tempfile.mkstemp(suffix=".msh", dir=path.parent)
         os.close(fd)
-        gmsh.option.setNumber("Mesh.Binary", 1)
-        gmsh.write(tmp)
-    info["sha256"] = _file_sha256(tmp)
-    os.replace(tmp, path)  # atomic: a crash never leaves a half-written cache entry
-    fd, tmp_json = tempfile.mkstemp(suffix=".json", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        f.write(json.dumps(info, indent=1))
-    os.replace(tmp_json, stats_path)
+        try:
+            os.chmod(tmp, file_mode())  # a shared cache: not mkstemp's private 0600
+            gmsh.option.setNumber("Mesh.Binary", 1)
+            gmsh.write(tmp)
+            info["sha256"] = _file_sha256(tmp)
+            os.replace(tmp, path)  # atomic: a crash never leaves a half-written cache entry
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+            raise
+    write_json(stats_path, info)
     info["cached"] = False
     return info
 

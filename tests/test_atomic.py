@@ -31,6 +31,27 @@ def test_a_result_gets_the_mode_open_would_give_it(tmp_path):
     assert path.stat().st_mode & 0o777 == 0o640  # not mkstemp's private 0600
 
 
+def test_a_mesh_cache_entry_is_not_private(tmp_path):
+    import os
+
+    from conftest import ROOT
+    from mpi4py import MPI
+
+    from pncdolfinx.config import load_config
+    from pncdolfinx.geometry.devices import device_layout
+    from pncdolfinx.meshing import mesh_file
+
+    cfg = load_config(ROOT / "examples" / "small_drop_filter.toml")
+    mask = os.umask(0o022)
+    try:
+        mesh_file(device_layout(cfg), cfg.resolution, MPI.COMM_SELF, cache=tmp_path)
+    finally:
+        os.umask(mask)
+    written = sorted(p for p in tmp_path.iterdir())
+    assert [p.suffix for p in written] == [".json", ".msh"]  # no temporary left
+    assert all(p.stat().st_mode & 0o777 == 0o644 for p in written)
+
+
 def test_a_value_json_cannot_hold_leaves_the_previous_file(tmp_path):
     path = tmp_path / "a.json"
     write_json(path, {"x": 1})
