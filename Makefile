@@ -19,10 +19,11 @@ demo: $(STAMP)
 	$(VENV)/bin/mpiexec -n 2 $(VENV)/bin/pnc spectrum examples/spectrum_sh.toml -o results/demo
 
 # two pytest workers (one per core of the CI machine, one BLAS thread each); the mesh
-# cache of a run is shared by its workers
+# cache of a run is shared by its workers; tests of one xdist_group run on one worker, one
+# after the other (the committed designs' solves: up to 14 GB each)
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
-	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PY) -m pytest -m "not paper" -n 2 --durations=20
+	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PY) -m pytest -m "not paper" -n 2 --dist loadgroup --durations=20
 
 test-fast: $(STAMP)
 	$(PY) -m pytest

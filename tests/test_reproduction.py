@@ -23,6 +23,7 @@ def _documented():
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("designs")  # one at a time: Fig. 11's solve peaks at 14 GB
 @pytest.mark.parametrize("fig, entry", _documented(), ids=lambda v: v if isinstance(v, str)
                          else "")
 def test_documented_design_reproduces_its_transmission(fig, entry, mesh_cache):
