@@ -66,3 +66,25 @@ def test_paper_configs_load(config):
         if study in tables:
             load_study(config, study)
     assert config.stem.startswith("fig") and config.read_text().startswith("# Fig.")
+
+
+def test_collect_keeps_the_cases_it_has_no_results_for(tmp_path):
+    """A checkout with some results only (results/ is not committed) keeps the other rows."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("collect", CONFIGS / "collect.py")
+    collect = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(collect)
+    before = json.loads(NUMBERS.read_text())["fig13"]
+    cases = [(label, f"absent{i}", "") for i, label in enumerate(before)]
+    numbers, table = collect.same_cavity(tmp_path, "fig13", cases, source="absent0",
+                                         before=before)
+    assert list(numbers) == list(before)
+    for label, kept in before.items():
+        assert numbers[label]["dip"] == kept["dip"]
+        assert numbers[label]["resonances"] == kept["resonances"]
+        assert f"| {label} |" in table
+    swept = {label: n["swept"] for label, n in numbers.items()}
+    assert swept == {label: bool(k["resonances"]) or k["dip"] is not None
+                     for label, k in before.items()}
+    assert collect.same_cavity(tmp_path, "fig13", cases, source="absent0") is None

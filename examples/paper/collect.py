@@ -268,14 +268,16 @@ def _dip(spec_path: Path, near: float | None = None) -> dict | None:
 
 
 def same_cavity(res: Path, fig: str, cases: list[tuple[str, str, str]],
-                source: str = "fig03b") -> tuple[dict, str] | None:
+                source: str = "fig03b", before: dict | None = None) -> tuple[dict, str] | None:
     """Figs. 8 and 13: an optimized cavity moved on its device; its mode and its dip on each.
 
     ``cases``: (label, result folder under ``res``, the paper's numbers); the folder
     ``source`` (the GA run of the cavity) stands for its own device (the remeshed P2 model
-    of its converge run).
+    of its converge run). A case (or a sweep) this checkout has no results for keeps its
+    numbers from ``before`` (the figure's entry of numbers.json: solved elsewhere).
     """
     rows, numbers, more = [], {}, []
+    before = before or {}
     for label, folder, paper in cases:
         lines = []  # every resonance of the sweep (the table shows the deepest dip)
         if folder == source:
@@ -299,23 +301,31 @@ def same_cavity(res: Path, fig: str, cases: list[tuple[str, str, str]],
             spec = res / folder / "spectrum.json"
             dip = _dip(spec, mode["W0"] if mode else None)  # the row's mode's line
             ran = mpath.exists() or spec.exists()
-        if spec.exists():
+        swept = spec.exists()
+        if swept:
             lines = json.loads(spec.read_text()).get("resonances", [])
-        if not ran:
+        kept = before.get(label)
+        if not ran and not kept:
             continue
+        if not ran:  # solved elsewhere: its numbers as numbers.json holds them
+            mode, dip, modes = kept.get("mode"), kept.get("dip"), kept.get("cavity_modes", [])
+        if not swept and kept:  # (entries older than "swept" were swept if they hold a line)
+            lines = kept.get("resonances", [])
+            swept = kept.get("swept", bool(lines) or kept.get("dip") is not None)
         modes = [m for m in modes if m["fraction"] >= 0.1]  # the cavity's, not the guide's
-        numbers[label] = {"mode": mode, "dip": dip, "cavity_modes": modes, "resonances": lines}
+        numbers[label] = {"mode": mode, "dip": dip, "cavity_modes": modes, "resonances": lines,
+                          "swept": swept}
         if len(modes) > 1 or len([r for r in lines if r["kind"] == "dip"]) > 1:
             more.append(f"- {label}: cavity modes " + (", ".join(
                 f"{m['W0']:.7f} (Q {m['Q']:,.0f}, {100 * m['fraction']:.0f}% in the cavity)"
                 for m in modes) or "none") + "; sweep: " + ("; ".join(
                     f"dip at {r['W0']:.7f} (Q {r['Q']:,.0f}, drop {100 * r['efficiency']:.1f}%)"
                     for r in lines if r["kind"] == "dip")  # (a maximum between two is no line)
-                    or ("no resonance" if spec.exists() else "not run")))
+                    or ("no resonance" if swept else "not run")))
         rows.append(f"| {label} | {paper} | "
                     + (f"{mode['W0']:.7f} | {mode['Q']:,.0f} | " if mode else "n/a | | ")
                     + (f"{dip['W0']:.7f} | {dip['Q']:,.0f} | {100 * dip['efficiency']:.1f}% |"
-                       if dip else ("no dip | | |" if spec.exists() else "not run | | |")))
+                       if dip else ("no dip | | |" if swept else "not run | | |")))
     if not rows:
         return None
     table = ("| case | paper | cavity mode W0 | Q (eigen) | dip W0 | Q (FWHM) | drop |\n"
@@ -622,7 +632,7 @@ def main(argv=None) -> int:
     collected["fig08"] = same_cavity(res, "fig08", [
         ("H = a", "fig08_h1", "resonance 0.626815"),
         ("H = 2a (Fig. 3b)", "fig03b", "0.6263142 (target)"),
-        ("H = 3a", "fig08_h3", "resonance 0.6262974, Q 4,344,376")])
+        ("H = 3a", "fig08_h3", "resonance 0.6262974, Q 4,344,376")], before=numbers.get("fig08"))
     collected["fig07"] = study(res, [
         ("H = 0", "fig07_h0", ""), ("H = a", "fig07_h1", "a broad drop"),
         ("H = 2a", "fig07_h2", "the best Q"), ("H = 3a", "fig07_h3", "no filter")])
@@ -639,7 +649,7 @@ def main(argv=None) -> int:
     collected["fig13"] = same_cavity(res, "fig13", [
         ("H = 0", "fig13_h0", ""), ("H = a", "fig13_h1", "two low-Q resonances"),
         ("H = 2a (Fig. 11)", "fig11", "0.5976896 (target)"), ("H = 3a", "fig13_h3", "")],
-        source="fig11")
+        source="fig11", before=numbers.get("fig13"))
     collected["fig15"] = hetero(res)
     collected["fig16"] = raising(res)
     collected["fig17"] = splitter(res)
