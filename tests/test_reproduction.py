@@ -68,13 +68,18 @@ def test_paper_configs_load(config):
     assert config.stem.startswith("fig") and config.read_text().startswith("# Fig.")
 
 
-def test_collect_keeps_the_cases_it_has_no_results_for(tmp_path):
-    """A checkout with some results only (results/ is not committed) keeps the other rows."""
+def _collect():
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("collect", CONFIGS / "collect.py")
     collect = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(collect)
+    return collect
+
+
+def test_collect_keeps_the_cases_it_has_no_results_for(tmp_path):
+    """A checkout with some results only (results/ is not committed) keeps the other rows."""
+    collect = _collect()
     before = json.loads(NUMBERS.read_text())["fig13"]
     cases = [(label, f"absent{i}", "") for i, label in enumerate(before)]
     numbers, table = collect.same_cavity(tmp_path, "fig13", cases, source="absent0",
@@ -88,3 +93,19 @@ def test_collect_keeps_the_cases_it_has_no_results_for(tmp_path):
     assert swept == {label: bool(k["resonances"]) or k["dip"] is not None
                      for label, k in before.items()}
     assert collect.same_cavity(tmp_path, "fig13", cases, source="absent0") is None
+
+
+def test_collect_rebuilds_a_study_table_from_numbers_alone(tmp_path):
+    """Without any GA run here, Fig. 7's table is the one the document holds."""
+    import re
+
+    collect = _collect()
+    before = json.loads(NUMBERS.read_text())["fig07"]
+    cases = [("H = 0", "fig07_h0", ""), ("H = a", "fig07_h1", "a broad drop"),
+             ("H = 2a", "fig07_h2", "the best Q"), ("H = 3a", "fig07_h3", "no filter")]
+    numbers, table = collect.study(tmp_path, cases, before=before)
+    assert numbers == before
+    doc = (ROOT / "docs" / "reproduction.md").read_text()
+    assert table == re.search(r"<!-- collect:fig07 -->\n(.*?)\n<!-- /collect -->", doc,
+                              re.S).group(1)
+    assert collect.study(tmp_path, cases) is None  # nothing to report: the table stays

@@ -341,27 +341,34 @@ def same_cavity(res: Path, fig: str, cases: list[tuple[str, str, str]],
     return numbers, table
 
 
-def study(res: Path, cases: list[tuple[str, str, str]]) -> tuple[dict, str] | None:
+def study(res: Path, cases: list[tuple[str, str, str]],
+          before: dict | None = None) -> tuple[dict, str] | None:
     """Figs. 5, 7 and 10: one GA run per case, each reported on the optimizer's model.
 
     ``cases``: (label, result folder under ``res``, the paper's words). Each row: the
     generations run, the best fitness, and the dip of the optimizer's model's sweep
     (``converge.py --models optimizer``) with its Q from the FWHM and the eigenfrequency.
+    A case this checkout has no run of keeps its numbers from ``before`` (the figure's
+    entry of numbers.json).
     """
-    rows, numbers = [], {}
+    rows, numbers, before = [], {}, before or {}
     for label, folder, paper in cases:
         run = res / folder
-        if not (run / "result.json").exists():
+        if (run / "result.json").exists():
+            result, gens = _ga_run(run, folder)
+            conv = run / "converge" / "converge.json"
+            model = json.loads(conv.read_text()).get("optimizer", {}) if conv.exists() else {}
+            numbers[label] = {"generations": gens, "fitness": result["best_fitness"],
+                              "evaluations": result["evaluations"], "optimizer": model}
+        elif label in before:  # run elsewhere: its numbers as numbers.json holds them
+            numbers[label] = before[label]
+        else:
             rows.append(f"| {label} | {paper} | not run | | | | | | |")
             continue
-        result, gens = _ga_run(run, folder)
-        conv = run / "converge" / "converge.json"
-        model = json.loads(conv.read_text()).get("optimizer", {}) if conv.exists() else {}
+        gens, model = numbers[label]["generations"], numbers[label]["optimizer"]
         d = model.get("dip")
-        numbers[label] = {"generations": gens, "fitness": result["best_fitness"],
-                          "evaluations": result["evaluations"], "optimizer": model}
         rows.append(f"| {label} | {paper} | {' + '.join(map(str, gens))} | "
-                    f"{result['best_fitness']:.4g} | "
+                    f"{numbers[label]['fitness']:.4g} | "
                     + (f"{d['W0']:.7f} | {_fmt(d.get('offset_linewidths'), '+.2f')} | "
                        f"{100 * d['efficiency']:.1f}% | "
                        f"{d['Q_fwhm']:,.0f}{' (!)' if d.get('flagged') else ''} | "
@@ -635,15 +642,18 @@ def main(argv=None) -> int:
         ("H = 3a", "fig08_h3", "resonance 0.6262974, Q 4,344,376")], before=numbers.get("fig08"))
     collected["fig07"] = study(res, [
         ("H = 0", "fig07_h0", ""), ("H = a", "fig07_h1", "a broad drop"),
-        ("H = 2a", "fig07_h2", "the best Q"), ("H = 3a", "fig07_h3", "no filter")])
+        ("H = 2a", "fig07_h2", "the best Q"), ("H = 3a", "fig07_h3", "no filter")],
+        before=numbers.get("fig07"))
     collected["fig05"] = study(res, [
         ("Sigma_out = 2a", "fig05_sigma_2a", "fails to filter"),
         ("Sigma_out = 3a (Fig. 7, H = 2a)", "fig07_h2", "the Fig. 3b cavity"),
-        ("Sigma_out = 4a", "fig05_sigma_4a", "the Fig. 3b cavity")])
+        ("Sigma_out = 4a", "fig05_sigma_4a", "the Fig. 3b cavity")],
+        before=numbers.get("fig05"))
     collected["fig10"] = study(res, [
         ("W = 0.5190573 (-1%)", "fig10_minus", "a cavity other than 9b's"),
         ("W = 0.5243017 (Fig. 9b)", "fig09b", "Q 123,381"),
-        ("W = 0.5295448 (+1%)", "fig10_plus", "a cavity other than 9b's, larger Q")])
+        ("W = 0.5295448 (+1%)", "fig10_plus", "a cavity other than 9b's, larger Q")],
+        before=numbers.get("fig10"))
     collected["fig12"] = intensity(res, "fig12", "fig11", (
         ("paper (intensity)", "", "6,949,943"), ("paper (T dip, Fig. 11)", "", "1,562,581")))
     collected["fig13"] = same_cavity(res, "fig13", [
