@@ -93,6 +93,16 @@ def test_collect_keeps_the_cases_it_has_no_results_for(tmp_path):
     assert swept == {label: bool(k["resonances"]) or k["dip"] is not None
                      for label, k in before.items()}
     assert collect.same_cavity(tmp_path, "fig13", cases, source="absent0") is None
+    # a sweep run here for a case whose mode was solved elsewhere: the sweep's dip, the
+    # kept mode
+    label, folder = cases[1][0], cases[1][1]
+    line = {"kind": "dip", "W0": 0.59, "Q": 1e3, "efficiency": 0.5}
+    (tmp_path / folder).mkdir()
+    (tmp_path / folder / "spectrum.json").write_text(json.dumps({"resonances": [line]}))
+    numbers, _ = collect.same_cavity(tmp_path, "fig13", cases, source="absent0",
+                                     before=before)
+    assert numbers[label]["mode"] == before[label]["mode"]
+    assert numbers[label]["dip"] == line and numbers[label]["resonances"] == [line]
 
 
 def test_collect_rebuilds_a_study_table_from_numbers_alone(tmp_path):

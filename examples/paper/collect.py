@@ -280,6 +280,7 @@ def same_cavity(res: Path, fig: str, cases: list[tuple[str, str, str]],
     before = before or {}
     for label, folder, paper in cases:
         lines = []  # every resonance of the sweep (the table shows the deepest dip)
+        kept = before.get(label) or {}
         if folder == source:
             conv = res / source / "converge" / "converge.json"
             s = json.loads(conv.read_text()).get("remeshed") if conv.exists() else None
@@ -289,7 +290,7 @@ def same_cavity(res: Path, fig: str, cases: list[tuple[str, str, str]],
             if dip:
                 dip = {"W0": dip["W0"], "Q": dip["Q_fwhm"], "efficiency": dip["efficiency"]}
             spec = res / source / "converge" / "remeshed" / "spectrum.json"
-            ran = s is not None
+            has_mode = has_dip = s is not None
         else:
             mpath = res / folder / "mode.json"
             got = json.loads(mpath.read_text()) if mpath.exists() else {}
@@ -298,17 +299,21 @@ def same_cavity(res: Path, fig: str, cases: list[tuple[str, str, str]],
             W = got.get("W_target", 0.0)  # the row's mode: the cavity's nearest the target
             mode = min((m for m in modes if m["fraction"] >= 0.1),
                        key=lambda m: abs(m["W0"] - W), default=None)
+            has_mode = mpath.exists()
+            if not has_mode and kept:  # its mode solved elsewhere
+                mode, modes = kept.get("mode"), kept.get("cavity_modes", [])
             spec = res / folder / "spectrum.json"
             dip = _dip(spec, mode["W0"] if mode else None)  # the row's mode's line
-            ran = mpath.exists() or spec.exists()
+            has_dip = spec.exists()
         swept = spec.exists()
         if swept:
             lines = json.loads(spec.read_text()).get("resonances", [])
-        kept = before.get(label)
-        if not ran and not kept:
+        if not (has_mode or has_dip or kept):
             continue
-        if not ran:  # solved elsewhere: its numbers as numbers.json holds them
-            mode, dip, modes = kept.get("mode"), kept.get("dip"), kept.get("cavity_modes", [])
+        if not has_mode:  # solved elsewhere: its numbers as numbers.json holds them
+            mode, modes = kept.get("mode"), kept.get("cavity_modes", [])
+        if not has_dip:
+            dip = kept.get("dip")
         if not swept and kept:  # (entries older than "swept" were swept if they hold a line)
             lines = kept.get("resonances", [])
             swept = kept.get("swept", bool(lines) or kept.get("dip") is not None)
