@@ -90,8 +90,8 @@ def test_collect_keeps_the_cases_it_has_no_results_for(tmp_path):
         assert numbers[label]["resonances"] == kept["resonances"]
         assert f"| {label} |" in table
     swept = {label: n["swept"] for label, n in numbers.items()}
-    assert swept == {label: bool(k["resonances"]) or k["dip"] is not None
-                     for label, k in before.items()}
+    assert swept == {label: k.get("swept", bool(k["resonances"]) or k["dip"] is not None)
+                     for label, k in before.items()}  # (older entries: swept if a line)
     assert collect.same_cavity(tmp_path, "fig13", cases, source="absent0") is None
     # a sweep run here for a case whose mode was solved elsewhere: the sweep's dip, the
     # kept mode
