@@ -36,24 +36,47 @@ def file_mode() -> int:
     return 0o666 & ~mask
 
 
-def _write(path, fill, *, binary: bool, durable: bool, suffix: str = ".tmp") -> Path:
-    path = Path(path)
+@contextlib.contextmanager
+def _replacing(path: Path, suffix: str):
+    """A temporary ``(fd, name)`` beside ``path``, renamed over it when the block succeeds.
+
+    The temporary gets the mode ``open()`` would give a new file (mkstemp makes it a private
+    0600); if the block fails, it is removed and ``path`` is untouched.
+    """
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
     try:
-        # mkstemp makes the file private (0600); a result gets the mode open() would give it
         os.fchmod(fd, file_mode())
-        with os.fdopen(fd, "wb" if binary else "w", encoding=None if binary else "utf-8") as f:
-            fill(f)
-            if durable:
-                f.flush()
-                os.fsync(f.fileno())
+        yield fd, tmp
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+def _write(path, fill, *, binary: bool, durable: bool, suffix: str = ".tmp") -> Path:
+    path = Path(path)
+    with _replacing(path, suffix) as (fd, _):
+        with os.fdopen(fd, "wb" if binary else "w", encoding=None if binary else "utf-8") as f:
+            fill(f)
+            if durable:
+                f.flush()
+                os.fsync(f.fileno())
     if durable:
         _fsync_dir(path.parent)
+    return path
+
+
+def write_file(path, write, *, suffix: str = ".tmp") -> Path:
+    """Write ``path`` atomically with a writer that takes a file name (gmsh, ...).
+
+    ``write(name)`` writes the temporary file ``name`` (ending in ``suffix``, which such
+    writers may read the format from); returns the path.
+    """
+    path = Path(path)
+    with _replacing(path, suffix) as (fd, tmp):
+        os.close(fd)
+        write(tmp)
     return path
 
 

@@ -21,7 +21,6 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -29,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from pncdolfinx import _stack  # noqa: F401  (must precede dolfinx)
-from pncdolfinx.atomic import file_mode, write_json
+from pncdolfinx.atomic import write_file, write_json
 from pncdolfinx.geometry.layouts import OUTER_SIDES, Layout
 from pncdolfinx.params import Resolution
 
@@ -561,18 +560,13 @@ def _build_file(layout: Layout, resolution: Resolution, path: Path, verbose: boo
             raise MeshingError(f"{layout.name}: the mesh has inverted curved elements "
                                f"(min scaled Jacobian {info['min_sj']:.3g}); refine the "
                                "ligaments (Resolution.ligament_elements) or use geometry_order=1")
-        fd, tmp = tempfile.mkstemp(suffix=".msh", dir=path.parent)
-        os.close(fd)
-        try:
-            os.chmod(tmp, file_mode())  # a shared cache: not mkstemp's private 0600
+
+        def write(tmp):
             gmsh.option.setNumber("Mesh.Binary", 1)
             gmsh.write(tmp)
             info["sha256"] = _file_sha256(tmp)
-            os.replace(tmp, path)  # atomic: a crash never leaves a half-written cache entry
-        except BaseException:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-            raise
+
+        write_file(path, write, suffix=".msh")  # a crash never leaves a half-written entry
     write_json(stats_path, info)
     info["cached"] = False
     return info

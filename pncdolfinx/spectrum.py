@@ -403,6 +403,11 @@ def eigen_estimates(model, spec: Spectrum, *, nev: int = 4, known=()) -> None:
         est["eigen"] = {"W0": m.W.real, "Q": m.Q, "cavity_fraction": m.fraction}
 
 
+def _new_mode(m, among) -> bool:
+    """``m`` is not one of ``among`` found again (within 1e-3 of its linewidth)."""
+    return all(abs(m.W.real - o.W.real) > 1e-3 * m.W.real / m.Q for o in among)
+
+
 def eigen_seeds(model, sweep: Sweep, resonances, *, nev: int = 4,
                 min_fraction: float = 0.1, too_sharp: list | None = None,
                 searched: list | None = None, announce=None) -> list:
@@ -436,9 +441,6 @@ def eigen_seeds(model, sweep: Sweep, resonances, *, nev: int = 4,
     if targets and announce is not None:
         announce(targets)
 
-    def new(m, among) -> bool:  # not the same eigenvalue found again about another centre
-        return all(abs(m.W.real - o.W.real) > 1e-3 * m.W.real / m.Q for o in among)
-
     found = []
     for t in targets:
         try:
@@ -449,9 +451,9 @@ def eigen_seeds(model, sweep: Sweep, resonances, *, nev: int = 4,
             if not (sweep.W_min <= m.W.real <= sweep.W_max and m.fraction >= min_fraction):
                 continue
             if m.Q > sweep.max_q:
-                if too_sharp is not None and new(m, too_sharp):
+                if too_sharp is not None and _new_mode(m, too_sharp):
                     too_sharp.append(m)
-            elif new(m, found):
+            elif _new_mode(m, found):
                 found.append(m)
     if too_sharp is not None:
         too_sharp.sort(key=lambda m: m.W.real)
@@ -653,7 +655,7 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
         spec = _assemble(points, sweep.polarization, sweep, model.dofs, 0.0, estimates=False)
         fresh = [m for m in eigen_seeds(model, sweep, spec.resonances, too_sharp=too_sharp,
                                         searched=searched, announce=announce)
-                 if all(abs(m.W.real - o.W.real) > 1e-3 * m.W.real / m.Q for o in modes)]
+                 if _new_mode(m, modes)]
         modes.extend(fresh)
         modes.sort(key=lambda m: m.W.real)
         if progress:

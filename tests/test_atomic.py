@@ -1,11 +1,12 @@
 """Atomic writes: a failed write leaves the previous file and no temporary behind."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from pncdolfinx.atomic import write_json, write_npz, write_text
+from pncdolfinx.atomic import write_file, write_json, write_npz, write_text
 
 
 def _left(folder):
@@ -97,3 +98,18 @@ def test_writers_of_one_entry_use_their_own_temporaries(tmp_path, monkeypatch):
     write_text(tmp_path / "e.txt", "two")
     assert len(set(names)) == 2 and all(n.startswith(str(tmp_path)) for n in names)
     assert (tmp_path / "e.txt").read_text() == "two"
+
+
+def test_a_writer_by_file_name_that_fails_leaves_the_previous_file(tmp_path):
+    path = tmp_path / "m.msh"
+    write_file(path, lambda name: Path(name).write_text("old"), suffix=".msh")
+
+    def broken(name):
+        assert name.endswith(".msh")  # the writer may read the format from the suffix
+        Path(name).write_text("half")
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        write_file(path, broken, suffix=".msh")
+    assert path.read_text() == "old"
+    assert _left(tmp_path) == ["m.msh"]
