@@ -334,6 +334,8 @@ def cmd_optimize(args) -> int:
                    f"{opt.N}x{opt.N} for {opt.generations} generations"
                    + (f", then {2 * opt.N}x{2 * opt.N} for {opt.refine_generations}"
                       if opt.refine_generations else "") + f") on {comm.size} rank(s)"
+                   + (f"; cavity meshed on the {opt.grid()}x{opt.grid()} pixel grid"
+                      if opt.pixel_grid else "")
                    + (f"; Q-aware: T >= 1/2 asked at W (1 -+ 1/(2 x {opt.q_min:g}))"
                       if opt.q_min else ""))
     say = lambda msg: _say(comm, "  " + msg)  # noqa: E731

@@ -158,6 +158,9 @@ def test_more_generations_extend_a_run_on_resume(tmp_path):
                                                         refine_generations=0))
     assert run_key(cfg, a) != run_key(cfg, Optimization(N=6, generations=3, W=0.61))
     assert run_key(cfg, a) != run_key(cfg, Optimization(N=6, generations=3, seed=4))
+    # the pixel grid the cavity is meshed on: the default 2N is the same run, 4N another
+    assert run_key(cfg, a) == run_key(cfg, Optimization(N=6, generations=3, pixel_grid=12))
+    assert run_key(cfg, a) != run_key(cfg, Optimization(N=6, generations=3, pixel_grid=24))
 
 
 @pytest.mark.parametrize("content", ["{", "{}", "[1, 2]", '{"W": [1], "T": "x"}', "7"])
@@ -198,6 +201,9 @@ def _bad_config_error(tmp_path, capsys, command: str, text: bytes) -> str:
     ("optimize", b"[optimize]\nq_smooth = [-1.0]\n", "Optimization.q_smooth"),
     ("optimize", b"[optimize]\npolish_rounds = -3\n", "Optimization.polish_rounds"),
     ("optimize", b"[optimize]\npolish_q = 'high'\n", "Optimization.polish_q"),
+    ("optimize", b"[optimize]\nN = 30\npixel_grid = 90\n", "Optimization.pixel_grid"),
+    ("optimize", b"[optimize]\npixel_grid = 120\nevaluator = 'full'\n",
+     "Optimization.pixel_grid"),
     ("spectrum", b"[spectrum]\nn_points = 2.5\n", "Sweep.n_points"),
     ("mesh", b"[resolution]\nh_bulk = -1\n", "Resolution.h_bulk"),
     ("mesh", b"[pml]\norder = 0\n", "PML.order"),

@@ -169,6 +169,31 @@ def test_pixel_and_gmsh_cavities_agree_within_discretisation(pol, mesh_cache):
         assert col.min() - 0.5 * spread <= E <= col.max() + 0.5 * spread, (E, col)
 
 
+@pytest.mark.parametrize("pol, grids", [("sh", (6, 12, 24)),
+                                        pytest.param("inplane", (6, 12, 24, 48),
+                                                     marks=pytest.mark.slow)])
+def test_a_finer_pixel_grid_converges(pol, grids, mesh_cache):
+    """``pixel_grid``: each design pixel split into (grid / N)^2 mesh squares converges.
+
+    E of the same designs on grids N, 2N, 4N (and 8N): each halving of the mesh at least
+    halves the change of E (re-entrant corners of the void pixels limit P2 to about
+    h^(4/3) in energy). Measured on the tiny filter, N = 6: ratios 2.2-2.9 (SH) and
+    2.4-26 (P) for two random designs, 11-14 for the filled cell.
+    """
+    N = 6
+    designs = None
+    E = []
+    for g in grids:
+        ev = PixelEvaluator(tiny_filter(N), pol, W[pol], grid=g, cache=mesh_cache)
+        if designs is None:
+            designs = [ev.prepare(d)[0] for d in [*random_feasible_designs(N, 2, seed=3),
+                                                  np.ones((N, N), dtype=np.int8)]]
+        E.append([ev.evaluate(d).E for d in designs])
+    change = np.abs(np.diff(np.array(E), axis=0))
+    assert (change[-1] < 1e-3 * np.abs(E[-1])).all()  # converged to 0.1% on the finest
+    assert (change[:-1] >= 2 * change[1:]).all(), change
+
+
 def test_refined_design_keeps_its_fitness(mesh_cache):
     """A stage-1 design and its 2 x 2 refinement are the same pixels on the 2N grid."""
     N = 6

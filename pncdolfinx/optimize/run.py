@@ -57,6 +57,12 @@ class Optimization:
             matrices on one structured 2N x 2N cavity mesh, no meshing), ``"condensed"``
             (the same condensation, each candidate's cavity meshed by gmsh) or ``"full"``
             (remesh and solve the whole device for every candidate).
+        pixel_grid: pixels per side of the pixel evaluator's cavity mesh; 0 (default) is
+            the finest stage's N (2N when ``refine_generations`` > 0). A multiple of it
+            resolves the cavity finer than the design: each design pixel is split into
+            (pixel_grid / N)^2 mesh squares, so one-pixel features are more than one
+            element across (the in-plane cavity modes need it: Fig. 9a in
+            ``docs/reproduction.md``), and the exterior's boundary conforms to it.
         ranks_per_group: MPI ranks that evaluate one candidate together.
         port: the output port whose Sigma region is measured (``""``: the device's objective
             port, e.g. ``out`` of the drop filter, ``drop`` of the raising filter).
@@ -93,6 +99,7 @@ class Optimization:
     refine_generations: int = 2000
     e_star: float = 1 / 30
     evaluator: str = "pixel"
+    pixel_grid: int = 0
     ranks_per_group: int = 1
     port: str = ""
     goal: str = "drop"
@@ -131,6 +138,15 @@ class Optimization:
         _check("Optimization", "evaluator", self.evaluator,
                self.evaluator in ("pixel", "condensed", "full"),
                "choose 'pixel', 'condensed' or 'full'")
+        finest = max(N for N, _ in self.stages())
+        _check("Optimization", "pixel_grid", self.pixel_grid,
+               isinstance(self.pixel_grid, int) and not isinstance(self.pixel_grid, bool)
+               and self.pixel_grid >= 0 and (self.pixel_grid == 0 or (
+                   self.pixel_grid % finest == 0 and self.pixel_grid % 2 == 0)),
+               f"0 (the finest stage's N = {finest}) or an even multiple of {finest}")
+        _check("Optimization", "pixel_grid", self.pixel_grid,
+               not self.pixel_grid or self.evaluator == "pixel",
+               "a finer pixel grid is for the pixel evaluator")
         check_count("Optimization", "ranks_per_group", self.ranks_per_group, minimum=1)
         _check("Optimization", "ranks_per_group", self.ranks_per_group,
                self.evaluator == "full" or self.ranks_per_group == 1,
@@ -180,8 +196,8 @@ class Optimization:
         return GAOptions(**kw)
 
     def grid(self) -> int:
-        """Pixels per side of the pixel evaluator's cavity mesh: the finest stage's N."""
-        return max(N for N, _ in self.stages())
+        """Pixels per side of the cavity mesh: ``pixel_grid``, else the finest stage's N."""
+        return self.pixel_grid or max(N for N, _ in self.stages())
 
     def stages(self) -> list[tuple[int, int]]:
         """(N, generations) of each stage."""
@@ -223,6 +239,8 @@ def run_key(cfg, opt: Optimization) -> str:
     settings = {k: v for k, v in asdict(opt).items() if k not in _EXTENDS}
     if not opt.q_min:  # runs from before the option keep their key
         del settings["q_min"]
+    if opt.grid() == max(N for N, _ in opt.stages()):  # the default grid: likewise
+        del settings["pixel_grid"]
     settings["grid"] = opt.grid()  # the pixel grid does depend on whether a stage 2 follows
     blob = json.dumps({"cfg": {k: str(v) for k, v in dataclasses.asdict(blank).items()},
                        "opt": settings}, sort_keys=True, default=str)
