@@ -33,6 +33,7 @@ PAPER = {
     "fig03b": {"W": 0.6263142, "efficiency": 0.978, "Q": 107528},
     "fig03c": {"W": 0.7126512, "efficiency": 0.994},
     "fig09a": {"W": 0.394831},
+    "fig09a_resolved": {"W": 0.394831},  # 9a again, the cavity on the 120 grid
     "fig09b": {"W": 0.5243017, "Q": 123381},
     "fig09c": {"W": 0.6102969},
     "fig11": {"W": 0.5976896, "efficiency": 0.86, "Q": 1562581},
