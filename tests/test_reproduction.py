@@ -119,3 +119,15 @@ def test_collect_rebuilds_a_study_table_from_numbers_alone(tmp_path):
     assert table == re.search(r"<!-- collect:fig07 -->\n(.*?)\n<!-- /collect -->", doc,
                               re.S).group(1)
     assert collect.study(tmp_path, cases) is None  # nothing to report: the table stays
+
+
+def test_collect_fills_an_empty_block_without_touching_the_next():
+    """A new figure's block with nothing in it yet: only it is written, the next one kept."""
+    collect = _collect()
+    doc = ("a\n<!-- collect:new -->\n<!-- /collect -->\nverdict\n"
+           "<!-- collect:old -->\nold table\n<!-- /collect -->\nend\n")
+    got = collect._replace(doc, "new", "new table")
+    assert got == doc.replace("<!-- collect:new -->\n", "<!-- collect:new -->\nnew table\n")
+    again = collect._replace(got, "new", "newer")  # a filled block is replaced whole
+    assert "newer\n<!-- /collect -->\nverdict" in again and "new table" not in again
+    assert again.endswith("<!-- collect:old -->\nold table\n<!-- /collect -->\nend\n")

@@ -622,10 +622,12 @@ def model_sizes(res: Path) -> tuple[dict, str] | None:
 
 
 def _replace(doc: str, fig: str, table: str) -> str:
-    pat = re.compile(rf"(<!-- collect:{fig} -->\n).*?(\n<!-- /collect -->)", re.S)
+    # the block's body never runs into another block (an empty one must not swallow the next)
+    pat = re.compile(rf"(<!-- collect:{re.escape(fig)} -->)\n(?:(?!<!-- collect:).)*?"
+                     r"(<!-- /collect -->)", re.S)
     if not pat.search(doc):
         raise SystemExit(f"{DOC}: no <!-- collect:{fig} --> block")
-    return pat.sub(lambda m: m.group(1) + table + m.group(2), doc)
+    return pat.sub(lambda m: m.group(1) + "\n" + table + "\n" + m.group(2), doc)
 
 
 def main(argv=None) -> int:
