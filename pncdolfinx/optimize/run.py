@@ -239,8 +239,7 @@ def run_key(cfg, opt: Optimization) -> str:
     settings = {k: v for k, v in asdict(opt).items() if k not in _EXTENDS}
     if not opt.q_min:  # runs from before the option keep their key
         del settings["q_min"]
-    if opt.grid() == max(N for N, _ in opt.stages()):  # the default grid: likewise
-        del settings["pixel_grid"]
+    del settings["pixel_grid"]  # the grid it gives is the key's "grid" below
     settings["grid"] = opt.grid()  # the pixel grid does depend on whether a stage 2 follows
     blob = json.dumps({"cfg": {k: str(v) for k, v in dataclasses.asdict(blank).items()},
                        "opt": settings}, sort_keys=True, default=str)
