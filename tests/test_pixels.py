@@ -169,16 +169,19 @@ def test_pixel_and_gmsh_cavities_agree_within_discretisation(pol, mesh_cache):
         assert col.min() - 0.5 * spread <= E <= col.max() + 0.5 * spread, (E, col)
 
 
-@pytest.mark.parametrize("pol, grids", [("sh", (6, 12, 24)),
-                                        pytest.param("inplane", (6, 12, 24, 48),
-                                                     marks=pytest.mark.slow)])
-def test_a_finer_pixel_grid_converges(pol, grids, mesh_cache):
+@pytest.mark.parametrize("pol, grids, rel", [("sh", (6, 12, 24), 1e-4),
+                                             pytest.param("inplane", (6, 12, 24, 48), 5e-3,
+                                                          marks=pytest.mark.slow)])
+def test_a_finer_pixel_grid_converges(pol, grids, rel, mesh_cache):
     """``pixel_grid``: each design pixel split into (grid / N)^2 mesh squares converges.
 
     E of the same designs on grids N, 2N, 4N (and 8N): each halving of the mesh at least
-    halves the change of E (re-entrant corners of the void pixels limit P2 to about
-    h^(4/3) in energy). Measured on the tiny filter, N = 6: ratios 2.2-2.9 (SH) and
-    2.4-26 (P) for two random designs, 11-14 for the filled cell.
+    halves the change of E. The re-entrant 270-degree corners of the solid pixels set the
+    rate: r^(2/3) for SH (E error ~ h^(4/3)), r^0.545 for the traction-free corner in plane
+    strain (~ h^1.09, a ratio of 2.1 per halving). Measured on the tiny filter, N = 6, two
+    random designs and the filled cell: ratios 2.2-2.9 and 11-14 (SH), 2.4-26 and 2.8-11
+    (P). The last change, relative to E: at most 4.6e-5 (SH, 24 grid) and 2.6e-3 (P, 48
+    grid, the design with L-shaped corner pieces, whose inner corner is re-entrant).
     """
     N = 6
     designs = None
@@ -190,7 +193,7 @@ def test_a_finer_pixel_grid_converges(pol, grids, mesh_cache):
                                                   np.ones((N, N), dtype=np.int8)]]
         E.append([ev.evaluate(d).E for d in designs])
     change = np.abs(np.diff(np.array(E), axis=0))
-    assert (change[-1] < 1e-3 * np.abs(E[-1])).all()  # converged to 0.1% on the finest
+    assert (change[-1] < rel * np.abs(E[-1])).all(), change[-1] / np.abs(E[-1])
     assert (change[:-1] >= 2 * change[1:]).all(), change
 
 
