@@ -93,6 +93,17 @@ class DeviceModel:
                                                force=force)
             self.ref_mesh = self.reference.dm
 
+    def free(self) -> None:
+        """Free the matrices and factors of the device and the reference (collective).
+
+        The model stays usable (the next solve assembles and factors again). A run that
+        solves one model after another calls it before building the next: a P3 model's
+        factors are about 12 GB a rank on the paper's in-plane devices.
+        """
+        self.device.free_operators()
+        if self.reference is not None:
+            self.reference.free_operators()
+
     @property
     def dofs(self) -> int:
         """Global number of dofs of the device model."""

@@ -149,6 +149,57 @@ def test_convergence_of_a_design_over_models(tmp_path):
     assert again == out and all("done before" in m for m in said)
 
 
+def test_converge_frees_each_model_before_the_next(tmp_path, monkeypatch):
+    """converge() frees a model's matrices and factors, and drops it, before the next.
+
+    The in-plane P3 model's factors are about 12 GB a rank: ``--models p3,h`` ran out of
+    memory with the P3 model still held while the finer P2 one was built. A freed model
+    still solves (it assembles and factors again) to the same answer.
+    """
+    import weakref
+
+    from conftest import tiny_optimize_toml
+    from mpi4py import MPI
+
+    import pncdolfinx.spectrum
+    from pncdolfinx.config import config_from_dict
+    from pncdolfinx.optimize.convergence import converge
+
+    built = []  # (weak reference, its device's HarmonicProblem) of each model built
+
+    class Recorded(pncdolfinx.spectrum.DeviceModel):
+        def __init__(self, *args, **kwargs):
+            for ref, hp in built:  # the previous models: gone, and their PETSc objects freed
+                assert ref() is None
+                assert hp._lu is None and hp._A is None and hp._K is None and hp._M is None
+            super().__init__(*args, **kwargs)
+            built.append((weakref.ref(self), self.device))
+
+    monkeypatch.setattr(pncdolfinx.spectrum, "DeviceModel", Recorded)
+    d = tomllib.loads(tiny_optimize_toml(6, "W = 0.596\nN = 6\nrefine_generations = 0\n"))
+    d.pop("optimize")
+    cfg = config_from_dict(d, source="tiny")
+    opt = Optimization(W=0.596, N=6, refine_generations=0)
+    out = converge(cfg, opt, np.ones((6, 6), dtype=np.int8), comm=MPI.COMM_WORLD,
+                   outdir=tmp_path, models=("remeshed", "p3"), cache=tmp_path / "c",
+                   max_solves=14)
+    assert list(out) == ["remeshed", "p3"] and len(built) == 2
+    assert built[-1][0]() is None and built[-1][1]._lu is None
+
+    from pncdolfinx.optimize.convergence import refined
+    from pncdolfinx.optimize.evaluate import with_design
+
+    model = pncdolfinx.spectrum.DeviceModel(
+        refined(with_design(cfg, np.ones((6, 6), dtype=np.int8)), "remeshed"), "sh",
+        cache=tmp_path / "c")
+    before = model.evaluate(0.596)
+    model.free()
+    assert model.device._lu is None and model.reference._K is None
+    after = model.evaluate(0.596)
+    for k in ("phi_in", "phi_out", "E", "phi_out_ref"):
+        assert after[k] == pytest.approx(before[k], rel=1e-10), k
+
+
 def _converge_on_two_ranks(tmp_path, *args, timeout: float):
     """examples/paper/converge.py under mpiexec -n 2, cold cache, on the filled cell of the
     tiny drop filter: (the finished process, its results folder)."""

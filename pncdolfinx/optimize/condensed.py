@@ -469,6 +469,14 @@ class GluedDevice:
             self.reference = reference_problem(ev.cfg, ev.polarization, comm=self.comm,
                                                cache=ev.mesh_cache)
 
+    def free(self) -> None:
+        """Free the sweep's factors and the reference's matrices (the next solve refactors)."""
+        if self._lu is not None:
+            self._lu.destroy()
+            self._lu = None
+        if self.reference is not None:
+            self.reference.free_operators()
+
     @property
     def dofs(self) -> int:
         """Unknowns of the glued system."""

@@ -16,6 +16,7 @@ optimizer's model in linewidths; the field at the optimizer's model's dip goes t
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import time
@@ -212,6 +213,9 @@ def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progr
                 summary = done.get(name) or _sweep(model, with_design(cfg, design), opt,
                                                    folder, say, n_points, max_solves, t0)
                 _field(model, ev.ext.dm.layout, summary, opt, out)  # (again, if deleted)
+                model.free()
+                ev.ext.free_operators()
+                del model, ev
             idle_barrier(comm)
             summary = comm.bcast(summary, root=0)
         else:
@@ -219,6 +223,9 @@ def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progr
             model = DeviceModel(c, opt.polarization, comm=comm, cache=cache)
             like = done.get("optimizer", {}).get("mode")
             summary = _sweep(model, c, opt, folder, say, n_points, max_solves, t0, like=like)
+            model.free()  # (collective) not beside the next model's: P3 and h do not fit
+            del model     # side by side in 24 GB on the in-plane devices
+        gc.collect()  # on every rank at the same point (PETSc objects left in cycles)
         done[name] = summary
         _shifts(done)
         if comm.rank == 0:
