@@ -63,6 +63,36 @@ def test_driver_improves_and_resumes_bit_for_bit(tmp_path):
     assert json.loads((tmp_path / "b/history.json").read_text())["history"] == full.history
 
 
+def test_resuming_a_finished_run_sets_up_no_evaluator(tmp_path):
+    """--resume of a finished GA (killed in its final spectra) needs only the design filter.
+
+    Setting the evaluator up again cost 41 s on the Fig. 9a device (minutes uncached).
+    The result is the run's: same best design, fitness, history and evaluation count.
+    """
+    from mpi4py import MPI
+
+    from pncdolfinx.optimize.evaluate import prepare_design
+
+    opt = Optimization(N=8, generations=4, refine_generations=3, population=8, seed=5)
+
+    class Filtered(HammingEvaluator):
+        def prepare(self, design):
+            return prepare_design(design, opt.e_star)
+
+    def refuse(cfg, opt, group, N):
+        raise AssertionError(f"an evaluator was set up for the finished stage at N = {N}")
+
+    def go(factory, **kw):
+        return run_optimization(DeviceConfig(), opt, comm=MPI.COMM_WORLD, outdir=tmp_path,
+                                evaluator_factory=factory, config_key="k", **kw)
+
+    full = go(lambda cfg, o, group, N: Filtered(N))
+    again = go(refuse, resume=True)
+    assert np.array_equal(again.best_design, full.best_design)
+    assert (again.best_fitness, again.history, again.evaluations) == (
+        full.best_fitness, full.history, full.evaluations)
+
+
 def test_refusals(tmp_path):
     run(tmp_path, stop_after=1)
     with pytest.raises(CheckpointError, match="already holds a run"):

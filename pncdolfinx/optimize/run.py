@@ -422,11 +422,11 @@ def run_optimization(cfg, opt: Optimization, *, comm, outdir, evaluator_factory,
         if stage < stage0:
             continue
         finished = (state is not None and state["extra"]["stage"] == stage
-                    and state["ga"]["generation"] >= generations
-                    and stage + 1 < len(opt.stages()))
+                    and state["ga"]["generation"] >= generations)
         if finished:
-            # killed between stages: this stage only hands its best design on, which needs
-            # the design filter, not the evaluator (minutes of set-up in plane)
+            # killed between stages, or after the last one (in the final spectra): this
+            # stage only hands its best design on, which needs the design filter, not the
+            # evaluator (minutes of set-up in plane)
             evaluator = DesignFilter(opt.e_star)
             if progress and comm.rank == 0:
                 progress(f"stage {stage + 1} ({N}x{N}): complete in the checkpoint "
