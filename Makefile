@@ -41,6 +41,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/harmonic.py
 	$(PY) benchmarks/optimize.py
 	$(PY) benchmarks/evaluator.py
+	$(PY) benchmarks/free_models.py
 
 clean-cache:
 	find meshes -name '*.msh' -delete; find meshes -name '*.json' -delete
