@@ -213,8 +213,7 @@ def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progr
                 summary = done.get(name) or _sweep(model, with_design(cfg, design), opt,
                                                    folder, say, n_points, max_solves, t0)
                 _field(model, ev.ext.dm.layout, summary, opt, out)  # (again, if deleted)
-                model.free()
-                ev.ext.free_operators()
+                model.free()  # (the exterior's K and M: freed when the model was glued)
                 del model, ev
             idle_barrier(comm)
             summary = comm.bcast(summary, root=0)
