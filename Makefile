@@ -42,6 +42,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/optimize.py
 	$(PY) benchmarks/evaluator.py
 	$(PY) benchmarks/free_models.py
+	$(PY) benchmarks/out_of_core.py
 
 clean-cache:
 	find meshes -name '*.msh' -delete; find meshes -name '*.json' -delete

@@ -401,6 +401,9 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("config", help="TOML config file (device tables and [spectrum])")
     s.add_argument("-o", "--output", help="output folder (default results/<config name>)")
     s.add_argument("--cache", help="mesh cache folder")
+    s.add_argument("--out-of-core", metavar="FOLDER",
+                    help="write the MUMPS factors to files in FOLDER instead of memory "
+                         "(default $PNC_OUT_OF_CORE; slower, for models too large in core)")
     s.add_argument("--check-pml", action="store_true",
                    help="measure the PML reflection of the straight guide instead")
     s.add_argument("--no-field", action="store_true", help="skip the field picture")
@@ -411,11 +414,17 @@ def _parser() -> argparse.ArgumentParser:
     md.add_argument("config", help="TOML config file (device tables and [mode])")
     md.add_argument("-o", "--output", help="output folder (default results/<config name>)")
     md.add_argument("--cache", help="mesh cache folder")
+    md.add_argument("--out-of-core", metavar="FOLDER",
+                    help="write the MUMPS factors to files in FOLDER instead of memory "
+                         "(default $PNC_OUT_OF_CORE; slower, for models too large in core)")
     md.set_defaults(func=cmd_mode)
     op = sub.add_parser("optimize", help="GA topology optimization of the cavity")
     op.add_argument("config", help="TOML config file (device tables and [optimize])")
     op.add_argument("-o", "--output", help="output folder (default results/<config name>)")
     op.add_argument("--cache", help="mesh cache folder")
+    op.add_argument("--out-of-core", metavar="FOLDER",
+                    help="write the MUMPS factors to files in FOLDER instead of memory "
+                         "(default $PNC_OUT_OF_CORE; slower, for models too large in core)")
     op.add_argument("--resume", action="store_true", help="continue from the checkpoint")
     op.add_argument("--generations", type=int, help="override [optimize] generations")
     op.add_argument("--refine-generations", type=int,
@@ -442,6 +451,10 @@ def main(argv: list[str] | None = None) -> int:
     from pncdolfinx.solvers.modes import ModeNotFoundError
 
     try:
+        if getattr(args, "out_of_core", None):
+            from pncdolfinx.solvers.lu import set_out_of_core
+
+            set_out_of_core(args.out_of_core)
         return args.func(args)
     except (ParameterError, MeshingError, ModeNotFoundError, CheckpointError) as e:
         _fail(args.command, f"error: {e}", 2)

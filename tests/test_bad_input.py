@@ -622,3 +622,15 @@ def test_a_damaged_adjoint_checkpoint_is_refused(tmp_path, damage):
         run_adjoint(load_config(SMALL), opt, comm=MPI.COMM_WORLD, outdir=tmp_path,
                     resume=True, config_key="k")
     assert not list(tmp_path.glob("*.tmp.npz"))
+
+
+@pytest.mark.parametrize("command", ["spectrum", "mode", "optimize"])
+def test_an_out_of_core_folder_that_cannot_be_written_is_one_line(tmp_path, capsys, command):
+    """Refused before any meshing or solving, naming the folder."""
+    blocker = tmp_path / "plain"
+    blocker.write_text("x")
+    assert main([command, str(SMALL), "-o", str(tmp_path / "o"), "--cache",
+                 str(tmp_path / "c"), "--out-of-core", str(blocker / "ooc")]) == 2
+    err = capsys.readouterr().err
+    assert f"out-of-core folder {blocker / 'ooc'}: cannot write" in err, err
+    assert "Traceback" not in err and not (tmp_path / "c").exists()

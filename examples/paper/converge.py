@@ -48,6 +48,10 @@ def main(argv=None) -> int:
                         "RESULTS/best_design.npz)")
     p.add_argument("--max-solves", type=int, default=40)
     p.add_argument("--cache", default=None, help="mesh cache (default: $PNC_MESH_CACHE)")
+    p.add_argument("--out-of-core", metavar="FOLDER", default=None,
+                   help="write the MUMPS factors to FOLDER instead of memory (default: "
+                        "$PNC_OUT_OF_CORE): for the P3 and finer models of the in-plane "
+                        "devices, which do not fit in 24 GB in core")
     p.add_argument("--refresh", action="store_true",
                    help="rebuild converge.json's summaries from the saved spectra (no solving)")
     args = p.parse_args(argv)
@@ -80,6 +84,15 @@ def main(argv=None) -> int:
                   file=sys.stderr)
         return 2
     cache = args.cache or os.environ.get("PNC_MESH_CACHE")
+    if args.out_of_core:
+        from pncdolfinx.solvers.lu import set_out_of_core
+
+        try:
+            set_out_of_core(args.out_of_core)
+        except ParameterError as e:  # (every rank: the same folder)
+            if comm.rank == 0:
+                print(f"error: {e}", file=sys.stderr)
+            return 2
 
     def say(msg):
         print(msg, flush=True)

@@ -34,7 +34,7 @@ from petsc4py import PETSc
 from pncdolfinx.params import PML
 from pncdolfinx.physics.elastic import inplane_forms, poynting_n, sh_forms
 from pncdolfinx.physics.pml import stretch
-from pncdolfinx.solvers.lu import mumps_ksp
+from pncdolfinx.solvers.lu import factor_failure, mumps_ksp
 from pncdolfinx.validation import ParameterError
 
 __all__ = ["BOUNDARY_KINDS", "POLARIZATIONS", "Factorization", "HarmonicProblem"]
@@ -61,15 +61,17 @@ class Factorization:
     def refactor(self) -> None:
         """Factor again after the values of A changed (same pattern: symbolic reused)."""
         self.ksp.setOperators(self.A)
-        self.ksp.setUp()
+        try:
+            self.ksp.setUp()
+        except PETSc.Error as e:
+            raise factor_failure(self.ksp, "the factorization of A(omega)", str(e)) from None
 
     def solve(self, b, x) -> None:
         """Solve A x = b (PETSc vectors); raises when MUMPS fails."""
         self.ksp.solve(b, x)
         reason = self.ksp.getConvergedReason()
         if reason < 0:
-            raise RuntimeError(f"the LU solve failed (PETSc reason {reason}); the operator may "
-                               "be singular at this frequency")
+            raise factor_failure(self.ksp, "the LU solve", f"PETSc reason {reason}")
 
     def solve_transpose(self, b, x) -> None:
         """Solve A^T x = b (for adjoints; A is complex-symmetric, so A^T = A)."""
