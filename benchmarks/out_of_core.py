@@ -76,7 +76,8 @@ def main() -> None:
     _ = model.device.K, model.device.M  # (assembled first: the steps time the factoring)
     t_in, mb_in, rss_in, u_in = factor_and_solve(model.device, omega)
     model.device.free_factors()
-    made = not Path(args.folder).exists()
+    made = not Path(args.folder).exists()  # (before any rank makes it)
+    comm.barrier()
     folder = lu.set_out_of_core(args.folder)
     t_out, mb_out, rss_out, u_out = factor_and_solve(model.device, omega)
     files = sum(f.stat().st_size for f in folder.iterdir() if "_mumps_" in f.name) / 2**20

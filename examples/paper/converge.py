@@ -50,8 +50,8 @@ def main(argv=None) -> int:
     p.add_argument("--cache", default=None, help="mesh cache (default: $PNC_MESH_CACHE)")
     p.add_argument("--out-of-core", metavar="FOLDER", default=None,
                    help="write the MUMPS factors to FOLDER instead of memory (default: "
-                        "$PNC_OUT_OF_CORE): for the P3 and finer models of the in-plane "
-                        "devices, which do not fit in 24 GB in core")
+                        "$PNC_OUT_OF_CORE): slower, for models whose factors do not fit "
+                        "in memory (the matrices stay in memory)")
     p.add_argument("--refresh", action="store_true",
                    help="rebuild converge.json's summaries from the saved spectra (no solving)")
     args = p.parse_args(argv)
