@@ -381,6 +381,14 @@ def _write_xdmf(dm, path: Path) -> None:
         f.write_meshtags(dm.facet_tags, mesh.geometry)
 
 
+def _out_of_core_option(parser) -> None:
+    """``--out-of-core FOLDER`` (set up in :func:`main`, before the command runs)."""
+    parser.add_argument("--out-of-core", metavar="FOLDER",
+                        help="write the MUMPS factors to files in FOLDER instead of memory "
+                             "(default $PNC_OUT_OF_CORE; slower, for models too large in "
+                             "core)")
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pnc", description="Phononic-crystal filter design "
                                 "with FEniCSx (see README.md).")
@@ -401,9 +409,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("config", help="TOML config file (device tables and [spectrum])")
     s.add_argument("-o", "--output", help="output folder (default results/<config name>)")
     s.add_argument("--cache", help="mesh cache folder")
-    s.add_argument("--out-of-core", metavar="FOLDER",
-                    help="write the MUMPS factors to files in FOLDER instead of memory "
-                         "(default $PNC_OUT_OF_CORE; slower, for models too large in core)")
+    _out_of_core_option(s)
     s.add_argument("--check-pml", action="store_true",
                    help="measure the PML reflection of the straight guide instead")
     s.add_argument("--no-field", action="store_true", help="skip the field picture")
@@ -414,17 +420,13 @@ def _parser() -> argparse.ArgumentParser:
     md.add_argument("config", help="TOML config file (device tables and [mode])")
     md.add_argument("-o", "--output", help="output folder (default results/<config name>)")
     md.add_argument("--cache", help="mesh cache folder")
-    md.add_argument("--out-of-core", metavar="FOLDER",
-                    help="write the MUMPS factors to files in FOLDER instead of memory "
-                         "(default $PNC_OUT_OF_CORE; slower, for models too large in core)")
+    _out_of_core_option(md)
     md.set_defaults(func=cmd_mode)
     op = sub.add_parser("optimize", help="GA topology optimization of the cavity")
     op.add_argument("config", help="TOML config file (device tables and [optimize])")
     op.add_argument("-o", "--output", help="output folder (default results/<config name>)")
     op.add_argument("--cache", help="mesh cache folder")
-    op.add_argument("--out-of-core", metavar="FOLDER",
-                    help="write the MUMPS factors to files in FOLDER instead of memory "
-                         "(default $PNC_OUT_OF_CORE; slower, for models too large in core)")
+    _out_of_core_option(op)
     op.add_argument("--resume", action="store_true", help="continue from the checkpoint")
     op.add_argument("--generations", type=int, help="override [optimize] generations")
     op.add_argument("--refine-generations", type=int,

@@ -85,8 +85,10 @@ def test_out_of_core_eigenmodes_agree_with_in_core(tmp_path, in_core_after):
 
 def test_the_environment_variable_turns_it_on(tmp_path, monkeypatch, in_core_after):
     """``$PNC_OUT_OF_CORE`` is read at the first factorization set up."""
+    import scipy.sparse as sp
+
     monkeypatch.setenv(lu.OUT_OF_CORE_ENV, str(tmp_path / "env-ooc"))
-    M, ksp = lu.mumps_lu(__import__("scipy.sparse").sparse.eye(50, format="csr") * 2.0)
+    M, ksp = lu.mumps_lu(sp.eye(50, format="csr") * 2.0)
     assert ksp.getPC().getFactorMatrix().getMumpsIcntl(22) == 1
     assert lu.out_of_core() == (tmp_path / "env-ooc").absolute()
     ksp.destroy()
