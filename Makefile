@@ -43,6 +43,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/evaluator.py
 	$(PY) benchmarks/free_models.py
 	$(PY) benchmarks/out_of_core.py
+	$(PY) benchmarks/low_memory.py
 
 clean-cache:
 	find meshes -name '*.msh' -delete; find meshes -name '*.json' -delete

@@ -152,7 +152,8 @@ def cmd_spectrum(args) -> int:
                f"[{sweep.W_min}, {sweep.W_max}], at most {sweep.max_solves} frequencies")
     from pncdolfinx.spectrum import DeviceModel
 
-    model = DeviceModel(cfg, sweep.polarization, comm=comm, cache=args.cache, force=sweep.force)
+    model = DeviceModel(cfg, sweep.polarization, comm=comm, cache=args.cache, force=sweep.force,
+                        low_memory=args.low_memory)
     spec = compute_spectrum(cfg, sweep, comm=comm, cache=args.cache, outdir=out, progress=say,
                             model=model)
     if comm.rank == 0:
@@ -410,6 +411,10 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("-o", "--output", help="output folder (default results/<config name>)")
     s.add_argument("--cache", help="mesh cache folder")
     _out_of_core_option(s)
+    s.add_argument("--low-memory", action="store_true",
+                   help="one matrix in memory at a time: device and reference solved one "
+                        "after the other, each factorization freed after its solve "
+                        "(slower; for models whose matrices do not fit side by side)")
     s.add_argument("--check-pml", action="store_true",
                    help="measure the PML reflection of the straight guide instead")
     s.add_argument("--no-field", action="store_true", help="skip the field picture")

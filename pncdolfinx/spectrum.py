@@ -75,22 +75,29 @@ class DeviceModel:
         cache: mesh cache folder.
         reference: also build the reference model (needed for T).
         force: line-source amplitude.
+        low_memory: one matrix in memory at a time: the device and the reference are
+            solved one after the other, each solve assembling, factoring and freeing its
+            own A(omega), and a mode solve's K and M are freed after it
+            (:class:`~pncdolfinx.solvers.harmonic.HarmonicProblem`'s ``low_memory``). For
+            the models whose two problems do not fit side by side (the P3 model of
+            Fig. 11); the same results, slower per frequency.
     """
 
     def __init__(self, cfg: DeviceConfig, polarization: str, *, comm=None, cache=None,
-                 reference: bool = True, force: float = 1.0):
+                 reference: bool = True, force: float = 1.0, low_memory: bool = False):
         from mpi4py import MPI
 
         self.cfg, self.polarization, self.force = cfg, polarization, force
         self.comm = comm or MPI.COMM_WORLD
+        self.low_memory = bool(low_memory)
         self.device = harmonic_problem(cfg, device_layout(cfg), polarization, comm=self.comm,
-                                       cache=cache, force=force)
+                                       cache=cache, force=force, low_memory=low_memory)
         self.mesh = self.device.dm
         self.reference = None
         self.norm_port = family_of(cfg).norm_port
         if reference:
             self.reference = reference_problem(cfg, polarization, comm=self.comm, cache=cache,
-                                               force=force)
+                                               force=force, low_memory=low_memory)
             self.ref_mesh = self.reference.dm
 
     def free(self) -> None:
@@ -117,7 +124,11 @@ class DeviceModel:
         """
         from pncdolfinx.solvers.modes import complex_modes
 
-        return complex_modes(self.device, W_target, nev=nev)
+        try:
+            return complex_modes(self.device, W_target, nev=nev)
+        finally:
+            if self.low_memory:  # (K and M, assembled for the mode solve alone)
+                self.device.free_operators()
 
     def evaluate(self, W: float) -> dict[str, float]:
         """Fluxes, cavity energy and output amplitude of device (and reference) at W.
@@ -140,25 +151,27 @@ class DeviceModel:
 
 
 def harmonic_problem(cfg: DeviceConfig, layout, polarization: str, *, comm, cache=None,
-                     force: float = 1.0):
+                     force: float = 1.0, low_memory: bool = False):
     """Mesh ``layout`` at the resolution of ``cfg`` and set up its harmonic problem."""
     from pncdolfinx.meshing import create_mesh
     from pncdolfinx.solvers.harmonic import HarmonicProblem
 
     dm = create_mesh(layout, cfg.resolution, comm, cache=cache)
     return HarmonicProblem(dm, polarization=polarization, lam_hat=cfg.material.lam_hat,
-                           pml=cfg.pml, degree=cfg.resolution.degree, force=force)
+                           pml=cfg.pml, degree=cfg.resolution.degree, force=force,
+                           low_memory=low_memory)
 
 
 def reference_problem(cfg: DeviceConfig, polarization: str, *, comm, cache=None,
-                      force: float = 1.0):
+                      force: float = 1.0, low_memory: bool = False):
     """Harmonic problem of the normalization model.
 
     That is the reference device (every design cell a normal lattice cell), or the family's
     incident-power model.
     """
     layout, _ = normalization_layout(cfg)
-    return harmonic_problem(cfg, layout, polarization, comm=comm, cache=cache, force=force)
+    return harmonic_problem(cfg, layout, polarization, comm=comm, cache=cache, force=force,
+                            low_memory=low_memory)
 
 
 def measure(hp, u, om: float, suffix: str = "", *, output: str | None = None

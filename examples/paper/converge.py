@@ -52,6 +52,11 @@ def main(argv=None) -> int:
                    help="write the MUMPS factors to FOLDER instead of memory (default: "
                         "$PNC_OUT_OF_CORE): slower, for models whose factors do not fit "
                         "in memory (the matrices stay in memory)")
+    p.add_argument("--low-memory", action="store_true",
+                   help="solve the remeshed models with one matrix in memory at a time "
+                        "(device and reference one after the other, each factorization "
+                        "freed after its solve): slower, for models whose matrices do "
+                        "not fit side by side")
     p.add_argument("--refresh", action="store_true",
                    help="rebuild converge.json's summaries from the saved spectra (no solving)")
     args = p.parse_args(argv)
@@ -98,7 +103,8 @@ def main(argv=None) -> int:
         print(msg, flush=True)
 
     done = converge(cfg, opt, design, comm=comm, outdir=Path(args.results) / "converge",
-                    models=models, cache=cache, progress=say, max_solves=args.max_solves)
+                    models=models, cache=cache, progress=say, max_solves=args.max_solves,
+                    low_memory=args.low_memory)
     if comm.rank == 0:
         base = done.get("optimizer", {}).get("dip")
         if base:  # the headline check: the optimizer's dip is on its target

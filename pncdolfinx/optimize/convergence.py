@@ -154,7 +154,7 @@ def _shifts(done: dict) -> None:
 
 
 def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progress=None,
-             n_points: int = 11, max_solves: int = 40) -> dict:
+             n_points: int = 11, max_solves: int = 40, low_memory: bool = False) -> dict:
     """The optimized design's resonance on each model; ``converge.json`` in ``outdir``.
 
     Args:
@@ -169,6 +169,9 @@ def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progr
         progress: callback ``progress(message)`` (rank 0).
         n_points: points of each sweep's initial uniform pass.
         max_solves: the solve budget of each sweep.
+        low_memory: solve the remeshed models with one matrix in memory at a time
+            (:class:`~pncdolfinx.spectrum.DeviceModel`'s ``low_memory``; the optimizer's
+            model is not affected).
 
     Returns:
         ``{model: summary}`` (rank 0; the other ranks get the same), each with the mode,
@@ -219,7 +222,8 @@ def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progr
             summary = comm.bcast(summary, root=0)
         else:
             c = refined(with_design(cfg, design), name)
-            model = DeviceModel(c, opt.polarization, comm=comm, cache=cache)
+            model = DeviceModel(c, opt.polarization, comm=comm, cache=cache,
+                                low_memory=low_memory)
             like = done.get("optimizer", {}).get("mode")
             summary = _sweep(model, c, opt, folder, say, n_points, max_solves, t0, like=like)
             model.free()  # (collective) not beside the next model's: P3 and h do not fit

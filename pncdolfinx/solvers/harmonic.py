@@ -96,10 +96,17 @@ class HarmonicProblem:
         boundary: facet group -> condition (see :data:`BOUNDARY_KINDS`); default: the four
             outer sides clamped behind the PML.
         force: line-load amplitude per unit length.
+        low_memory: hold one matrix at a time, for models whose K, M, A(omega) and factors
+            do not fit side by side. K and M are not kept: each solve assembles A(omega)
+            from its form, factors it, solves and frees it all (the next solve analyses
+            and factors again), and a mode solve (:attr:`K`, :attr:`M`) assembles them
+            for itself, to be freed by :meth:`free_operators`. Slower per solve (the
+            symbolic analysis and the assembly are redone), the same result.
     """
 
     def __init__(self, dm, *, polarization: str, lam_hat: float, pml: PML | None = None,
-                 degree: int = 2, boundary: dict[str, str] | None = None, force: float = 1.0):
+                 degree: int = 2, boundary: dict[str, str] | None = None, force: float = 1.0,
+                 low_memory: bool = False):
         if polarization not in POLARIZATIONS:
             raise ParameterError(f"polarization {polarization!r} must be one of {POLARIZATIONS}")
         pml = pml or PML()
@@ -121,8 +128,11 @@ class HarmonicProblem:
         self._k_form, self._m_form = k, m
         self.bcs = self._boundary_conditions(boundary or {"outer": "clamped"})
         self._compiled = (dolfinx.fem.form(k), dolfinx.fem.form(m))
+        self.low_memory = bool(low_memory)
         self._K = self._M = None
-        self._assemble()
+        self._w2 = self._a_form = None  # A(omega)'s own form (low memory)
+        if not self.low_memory:
+            self._assemble()
         self.b = self._load(force)
         self._A = None
         self._lu: Factorization | None = None
@@ -234,8 +244,21 @@ class HarmonicProblem:
         self._K = self._M = None
 
     def operator(self, omega: float):
-        """A(omega) = K - omega^2 M (a new PETSc matrix)."""
+        """A(omega) = K - omega^2 M (a new PETSc matrix).
+
+        With ``low_memory`` and K, M not assembled: assembled from the form k - omega^2 m
+        itself, without K and M.
+        """
         omega = self._check_omega(omega)
+        if self.low_memory and self._K is None:
+            if self._a_form is None:
+                self._w2 = dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(0.0))
+                self._a_form = dolfinx.fem.form(self._k_form - self._w2 * self._m_form)
+            self._w2.value = omega**2
+            # (diagonal 1 on the constrained rows: K's 1 minus omega^2 times M's 0)
+            A = dolfinx.fem.petsc.assemble_matrix(self._a_form, bcs=self.bcs)
+            A.assemble()
+            return A
         A = self.K.copy()
         A.axpy(-(omega**2), self.M, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
         return A
@@ -251,6 +274,8 @@ class HarmonicProblem:
         omega = self._check_omega(omega)
         if rhs is None and not self.has_source:
             raise ParameterError(f"{self.dm.layout.name} has no 'source' line to drive it")
+        if self.low_memory:
+            return self._solve_alone(omega, rhs)
         if self._A is None:
             self._A = self.operator(omega)
             self._lu = Factorization(self._A, self.comm, symmetric=self.symmetric())
@@ -263,6 +288,31 @@ class HarmonicProblem:
         self._lu.solve(self.b if rhs is None else rhs, u.x.petsc_vec)
         u.x.scatter_forward()
         return u
+
+    def _solve_alone(self, omega, rhs) -> dolfinx.fem.Function:
+        """A solve that leaves no matrix behind (``low_memory``): assemble, factor, solve, free.
+
+        K and M held for a mode solve are freed first: the factorization is the peak.
+        """
+        self.free_operators()
+        A = self.operator(omega)
+        lu = Factorization(A, self.comm, symmetric=self._is_symmetric(A))
+        try:
+            lu.refactor()
+            u = dolfinx.fem.Function(self.V, name="u")
+            lu.solve(self.b if rhs is None else rhs, u.x.petsc_vec)
+        finally:
+            lu.ksp.destroy()
+            A.destroy()
+        u.x.scatter_forward()
+        return u
+
+    def _is_symmetric(self, A, rtol: float = 1e-12) -> bool:
+        """:meth:`symmetric`, decided on A(omega) when K and M are not assembled."""
+        if getattr(self, "_symmetric", None) is None and self._K is None:
+            self._symmetric = bool(A.isSymmetric(
+                rtol * max(A.norm(PETSc.NormType.INFINITY), 1e-300)))
+        return self.symmetric(rtol)
 
     def symmetric(self, rtol: float = 1e-12) -> bool:
         """Whether K and M equal their transposes (no conjugation) to ``rtol`` of their size.

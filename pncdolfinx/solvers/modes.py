@@ -101,8 +101,11 @@ def complex_modes(problem, W_target: float, *, nev: int = 6,
     regions = (list(cavity_groups(problem)) if region is None
                else [region] if isinstance(region, str) else list(region))
     modes = []
+    # (a low-memory problem: SLEPc shifts K in place instead of into a third matrix)
+    inplace = getattr(problem, "low_memory", False)
     for omega, x in eigenpairs(problem.K, problem.M, problem.comm, W_target, nev=nev,
-                               tol=tol, max_it=max_it, symmetric=problem.symmetric()):
+                               tol=tol, max_it=max_it, symmetric=problem.symmetric(),
+                               inplace=inplace):
         u = dolfinx.fem.Function(problem.V, name="mode")
         u.x.petsc_vec.array[:] = x
         u.x.scatter_forward()
@@ -117,7 +120,8 @@ def complex_modes(problem, W_target: float, *, nev: int = 6,
 
 
 def eigenpairs(K, M, comm, W_target: float, *, nev: int = 6, tol: float = 1e-10,
-               max_it: int = 300, symmetric: bool = False) -> list[tuple[complex, np.ndarray]]:
+               max_it: int = 300, symmetric: bool = False,
+               inplace: bool = False) -> list[tuple[complex, np.ndarray]]:
     """Eigenpairs K x = omega^2 M x nearest omega(W_target)^2 (shift-invert, MUMPS LU).
 
     Args:
@@ -130,6 +134,8 @@ def eigenpairs(K, M, comm, W_target: float, *, nev: int = 6, tol: float = 1e-10,
         max_it: SLEPc iteration limit.
         symmetric: K and M are complex symmetric (K^T = K, PML included): the shifted
             operator is factored as L D L^T (about half the memory of its LU).
+        inplace: SLEPc overwrites K with K - sigma M instead of building it in a new
+            matrix (one matrix less in memory) and restores K after, up to round-off.
 
     Returns:
         ``(omega_hat, x)`` pairs, Re(omega_hat) >= 0, x the local part of the eigenvector.
@@ -152,6 +158,8 @@ def eigenpairs(K, M, comm, W_target: float, *, nev: int = 6, tol: float = 1e-10,
     st = eps.getST()
     st.setType(SLEPc.ST.Type.SINVERT)
     st.setShift(lam0)
+    if inplace:
+        st.setMatMode(SLEPc.ST.MatMode.INPLACE)
     if symmetric:  # (the shifted operator K - sigma M is built by SLEPc from these)
         mark_symmetric(K, M)
     mumps_ksp(st.getKSP(), symmetric=symmetric)

@@ -1,0 +1,116 @@
+"""Low-memory solves: one matrix in memory at a time, the same solutions.
+
+A model whose device and reference matrices do not fit side by side (the P3 model of
+Fig. 11) is solved with ``low_memory``: each solve assembles A(omega) from its form,
+factors, solves and frees it all, and a mode solve shifts K in place. These checks hold
+that route to the default one on a small device, and check that it leaves nothing behind.
+"""
+
+import numpy as np
+import pytest
+from conftest import tiny_filter
+
+from pncdolfinx import _stack  # noqa: F401
+
+# isort: split
+
+W = 0.55
+
+
+def _held(problem) -> list[str]:
+    """The matrices and factorizations a harmonic problem holds."""
+    return [name for name in ("_K", "_M", "_A", "_lu") if getattr(problem, name) is not None]
+
+
+@pytest.mark.parametrize("pol", ["sh", "inplane"])
+def test_low_memory_solves_agree_and_hold_nothing(tmp_path, pol):
+    """Fluxes, energies and field equal the default route's to round-off; no matrix is kept."""
+    from pncdolfinx.spectrum import DeviceModel
+
+    cfg, cache = tiny_filter(2), tmp_path / "cache"
+    full = DeviceModel(cfg, pol, cache=cache)
+    ref = full.evaluate(W)
+    u_ref = full.last_field.x.array.copy()
+    full.free()
+    lean = DeviceModel(cfg, pol, cache=cache, low_memory=True)
+    assert _held(lean.device) == [] and _held(lean.reference) == [], "nothing assembled yet"
+    out = lean.evaluate(W)
+    assert _held(lean.device) == [] and _held(lean.reference) == [], "nothing left after"
+    u = lean.last_field.x.array
+    assert np.linalg.norm(u - u_ref) <= 1e-11 * np.linalg.norm(u_ref)
+    for key in ("P_in", "P_out", "P_in_ref", "P_out_ref", "E", "cavity_energy", "u_out_re"):
+        assert out[key] == pytest.approx(ref[key], rel=1e-10, abs=1e-14), key
+    # the operator from its own form is K - omega^2 M, entry by entry
+    om = 2 * np.pi * W
+    A = lean.device.operator(om)
+    B = full.device.operator(om)
+    B.axpy(-1.0, A)
+    assert B.norm() <= 1e-13 * A.norm()
+    assert lean.device.symmetric(), "decided on A(omega), as K and M are"
+    A.destroy(), B.destroy()
+    full.free()
+
+
+def test_low_memory_modes_agree_and_free_k_and_m(tmp_path):
+    """The mode solve shifts K in place (SLEPc INPLACE) to the same eigenfrequencies."""
+    from pncdolfinx.spectrum import DeviceModel
+
+    cfg, cache = tiny_filter(2), tmp_path / "cache"
+    full = DeviceModel(cfg, "inplane", cache=cache, reference=False)
+    ref = full.modes(W, nev=3)
+    full.free()
+    lean = DeviceModel(cfg, "inplane", cache=cache, reference=False, low_memory=True)
+    out = lean.modes(W, nev=3)
+    assert _held(lean.device) == [], "K and M freed after the mode solve"
+    assert len(out) == len(ref) >= 1
+    for a, b in zip(sorted(out, key=lambda m: m.W.real), sorted(ref, key=lambda m: m.W.real),
+                    strict=True):
+        assert abs(a.W - b.W) <= 1e-10 * abs(b.W)
+        assert a.fraction == pytest.approx(b.fraction, rel=1e-8)
+    # a solve after a mode solve: the same field as the default route's
+    assert lean.device.solve(2 * np.pi * W).x.array == pytest.approx(
+        full.device.solve(2 * np.pi * W).x.array, rel=1e-9, abs=1e-12)
+    full.free()
+
+
+TWO_RANKS = """
+import json, sys
+sys.path.insert(0, sys.argv[2])  # (conftest)
+from pncdolfinx import _stack
+from mpi4py import MPI
+from pathlib import Path
+from conftest import tiny_filter
+from pncdolfinx.solvers import lu
+from pncdolfinx.spectrum import DeviceModel
+
+tmp = Path(sys.argv[1])
+cfg = tiny_filter(2)
+full = DeviceModel(cfg, "inplane", comm=MPI.COMM_WORLD, cache=tmp / "cache")
+ref = full.evaluate(0.55)
+modes_ref = [[m.W.real, m.W.imag] for m in full.modes(0.55, nev=2)]
+full.free()
+lu.set_out_of_core(tmp / "ooc")  # (the P3 route: low memory and out of core together)
+lean = DeviceModel(cfg, "inplane", comm=MPI.COMM_WORLD, cache=tmp / "cache", low_memory=True)
+out = lean.evaluate(0.55)
+modes = [[m.W.real, m.W.imag] for m in lean.modes(0.55, nev=2)]
+held = [n for p in (lean.device, lean.reference) for n in ("_K", "_M", "_A", "_lu")
+        if getattr(p, n) is not None]
+MPI.COMM_WORLD.barrier()
+left = sorted(p.name for p in (tmp / "ooc").iterdir() if "_mumps_" in p.name)
+if MPI.COMM_WORLD.rank == 0:
+    print(json.dumps({"ref": ref, "out": out, "modes_ref": modes_ref, "modes": modes,
+                      "held": held, "left": left}))
+"""
+
+
+def test_low_memory_on_two_ranks_out_of_core(tmp_path):
+    """On 2 ranks, with the factors out of core: the fluxes and modes of the default route."""
+    from conftest import ROOT, run_mpi
+
+    got = run_mpi(TWO_RANKS, n=2, args=(str(tmp_path), str(ROOT / "tests")))
+    assert got["held"] == [] and got["left"] == [], "no matrix, factor or file left"
+    for key in ("P_in", "P_out", "P_in_ref", "P_out_ref", "cavity_energy"):
+        assert got["out"][key] == pytest.approx(got["ref"][key], rel=1e-10, abs=1e-14), key
+    a, b = np.array(sorted(got["modes"])), np.array(sorted(got["modes_ref"]))
+    assert a.shape == b.shape and a.size
+    assert np.abs(a - b).max() <= 1e-10 * np.abs(b).max()
