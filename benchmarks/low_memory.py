@@ -23,20 +23,11 @@ import time
 from pathlib import Path
 
 from mpi4py import MPI
+from out_of_core import peak_rss_mib  # (this folder's: the same reading of /proc)
 
 from pncdolfinx import _stack  # noqa: F401
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def peak_rss_mib(reset: bool = False) -> float:
-    """The process's peak resident memory (MiB) since the last reset (and reset it)."""
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmHWM:"):
-            peak = int(line.split()[1]) / 1024
-    if reset:
-        Path("/proc/self/clear_refs").write_text("5")
-    return peak
 
 
 def steps(cfg, opt, comm, cache, low_memory: bool):
