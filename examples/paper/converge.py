@@ -51,7 +51,7 @@ def main(argv=None) -> int:
     p.add_argument("--out-of-core", metavar="FOLDER", default=None,
                    help="write the MUMPS factors to FOLDER instead of memory (default: "
                         "$PNC_OUT_OF_CORE): slower, for models whose factors do not fit "
-                        "in memory (the matrices stay in memory)")
+                        "in memory (the matrices stay in memory: see --low-memory)")
     p.add_argument("--low-memory", action="store_true",
                    help="solve the remeshed models with one matrix in memory at a time "
                         "(device and reference one after the other, each factorization "

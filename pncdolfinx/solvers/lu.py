@@ -9,9 +9,10 @@ instead of keeping them in memory: MUMPS then holds only its working space (its 
 of the P3 model of Fig. 11, 5.4 M dofs, estimated 9.1 GB for the factorization in core and
 2.7 GB out of core, both ranks together). Each solve reads the factors back, so a sweep
 runs slower. The sparse matrices themselves (K, M, A(omega), their copies inside PETSc and
-MUMPS) stay in memory: for that P3 model they, not the factors, are what does not fit in
-24 GB. MUMPS deletes a factorization's files when it is freed; a killed run leaves them
-(``*_mumps_*``) in the folder.
+MUMPS) stay in memory: for that P3 model they, not the factors, are what did not fit in
+24 GB, until the low-memory route (``DeviceModel(..., low_memory=True)``, one matrix at a
+time) made it fit, with 14.7 GB at its peak. MUMPS deletes a factorization's files when
+it is freed; a killed run leaves them (``*_mumps_*``) in the folder.
 """
 
 from __future__ import annotations
