@@ -6,8 +6,9 @@ and Gamma_out, the paper's objective E(W) over Sigma_out, the transmission
 T = Phi_out(device) / Phi_out(reference) and the paper's in-run ratio Phi_out / Phi_in.
 A uniform sweep is refined adaptively around each dip and peak until its FWHM holds enough
 samples (:func:`pncdolfinx.analysis.spectra.refinement_points`). Every solved frequency is
-appended to ``points.jsonl`` in the output folder as it finishes, so a crash loses at most
-the frequency in flight and a rerun with the same configuration continues from there.
+appended to ``points.jsonl`` in the output folder as it finishes, and every mode search
+to ``modes.jsonl``, so a crash loses at most the solve in flight and a rerun with the same
+configuration continues from there.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from pncdolfinx.params import DeviceConfig, Sweep, omega_hat_from_W
 __all__ = [
     "MIN_ELEMENTS_PER_WAVELENGTH",
     "DeviceModel",
+    "ModeRecord",
     "PMLCheck",
     "PowerBalance",
     "Spectrum",
@@ -39,6 +41,7 @@ __all__ = [
     "eigen_estimates",
     "harmonic_problem",
     "measure",
+    "model_key",
     "power_balance",
     "q_agreement",
     "reference_problem",
@@ -537,25 +540,34 @@ def _amplitude(pts: list[dict]) -> tuple[np.ndarray, np.ndarray]:
     return W, t
 
 
-def _run_key(cfg: DeviceConfig, sweep: Sweep) -> str:
+def model_key(cfg: DeviceConfig, polarization: str, force: float = 1.0) -> str:
+    """What a solved point or mode depends on: the model (not the sweep's range)."""
     blob = json.dumps({"layout": device_layout(cfg).key(), "material": asdict(cfg.material),
                        "pml": asdict(cfg.pml), "resolution": asdict(cfg.resolution),
-                       "polarization": sweep.polarization, "force": sweep.force},
+                       "polarization": polarization, "force": force},
                       sort_keys=True, default=float)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
-def _point_digest(key: str, point: dict) -> str:
-    body = json.dumps({"key": key, "point": point}, sort_keys=True, separators=(",", ":"))
+def _run_key(cfg: DeviceConfig, sweep: Sweep) -> str:
+    return model_key(cfg, sweep.polarization, sweep.force)
+
+
+def _digest(key: str, name: str, value) -> str:
+    body = json.dumps({"key": key, name: value}, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(body.encode()).hexdigest()[:16]
 
 
-def _load_points(path: Path | None, key: str) -> list[dict]:
-    """The solved points of this run in ``points.jsonl`` (damaged records left out).
+def _point_digest(key: str, point: dict) -> str:
+    return _digest(key, "point", point)
+
+
+def _load_records(path: Path | None, key: str, name: str) -> list:
+    """The ``name`` entries of this key's records in a ``.jsonl`` file (damaged ones left out).
 
     A last line cut by a crash is removed from the file, so the next record starts on a
-    line of its own; a record that is not JSON, lacks its frequency or does not match its
-    checksum is skipped (its frequency is solved again).
+    line of its own; a record that is not JSON, is of another key or does not match its
+    checksum is skipped.
     """
     if path is None or not path.exists():
         return []
@@ -564,21 +576,105 @@ def _load_points(path: Path | None, key: str) -> list[dict]:
         with open(path, "r+b") as fh:
             fh.truncate(data.rfind(b"\n") + 1)
         data = data[: data.rfind(b"\n") + 1]
-    pts = []
+    out = []
     for line in data.decode("utf-8", errors="replace").splitlines():
         try:
             rec = json.loads(line)
         except json.JSONDecodeError:
             continue
-        if not (isinstance(rec, dict) and rec.get("key") == key
-                and isinstance(rec.get("point"), dict)
-                and isinstance(rec["point"].get("W"), float)):
+        if not (isinstance(rec, dict) and rec.get("key") == key and name in rec):
             continue
         digest = rec.get("sha256")  # absent in records of earlier versions
-        if digest is not None and digest != _point_digest(key, rec["point"]):
+        if digest is not None and digest != _digest(key, name, rec[name]):
             continue
-        pts.append(rec["point"])
-    return pts
+        out.append(rec[name])
+    return out
+
+
+def _load_points(path: Path | None, key: str) -> list[dict]:
+    """The solved points of this run in ``points.jsonl`` (damaged records left out).
+
+    A record that is damaged (:func:`_load_records`) or lacks its frequency is skipped:
+    its frequency is solved again.
+    """
+    return [p for p in _load_records(path, key, "point")
+            if isinstance(p, dict) and isinstance(p.get("W"), float)]
+
+
+_MODE_FIELDS = ("W_real", "W_imag", "omega_real", "omega_imag", "Q", "fraction")
+
+
+def _valid_mode_record(rec) -> bool:
+    if not (isinstance(rec, dict) and isinstance(rec.get("W_target"), float)
+            and isinstance(rec.get("nev"), int)):
+        return False
+    if isinstance(rec.get("error"), str):
+        return True
+    modes = rec.get("modes")
+    return isinstance(modes, list) and all(
+        isinstance(m, dict) and all(isinstance(m.get(f), float) for f in _MODE_FIELDS)
+        for m in modes)
+
+
+class ModeRecord:
+    """A model's ``modes`` whose results are kept in ``modes.jsonl``, for resumed sweeps.
+
+    A mode solve of a large model costs as much as several frequencies of its sweep (10 min
+    on Fig. 11's P3 model): a sweep resumed after a crash takes the complex
+    eigenfrequencies, Q and cavity fractions of the solves it made before from the record
+    instead of solving again. Modes taken from the record of an earlier run have no field
+    (``u`` is None); the sweep uses none. A search that found no mode is kept too (and
+    raises again).
+
+    Args:
+        model: anything with ``comm`` and ``modes(W, nev=...)``.
+        path: the ``.jsonl`` record (None: nothing kept).
+        key: the model's :func:`model_key`; records of other keys are ignored.
+    """
+
+    def __init__(self, model, path: str | Path | None, key: str):
+        self.model, self.key = model, key
+        self.comm = model.comm
+        self.path = Path(path) if path is not None else None
+        recs = _load_records(self.path, key, "modes") if self.comm.rank == 0 else []
+        recs = self.comm.bcast(recs, root=0)
+        self._done = {(round(r["W_target"], 12), r["nev"]): r
+                      for r in recs if _valid_mode_record(r)}
+        self._live: dict = {}  # this run's own searches, with their fields
+        self.solved = 0  # mode solves made (not taken from the record)
+
+    def modes(self, W_target: float, *, nev: int = 4) -> list:
+        """``model.modes(W_target, nev=nev)``, from the record when it holds that search."""
+        from pncdolfinx.solvers.modes import Mode, ModeNotFoundError
+
+        k = (round(float(W_target), 12), int(nev))
+        if k in self._live:
+            return list(self._live[k])
+        rec = self._done.get(k)
+        if rec is None:
+            found = None
+            try:
+                found = self.model.modes(W_target, nev=nev)
+                rec = {"modes": [{f: float(v) for f, v in m.to_dict().items()}
+                                 for m in found]}
+            except ModeNotFoundError as e:
+                rec = {"error": str(e)}
+            rec = self.comm.bcast({"W_target": float(W_target), "nev": int(nev), **rec},
+                                  root=0)
+            self._done[k] = rec
+            self.solved += 1
+            if self.path is not None and self.comm.rank == 0:
+                with self.path.open("a") as f:
+                    f.write(json.dumps({"key": self.key, "modes": rec,
+                                        "sha256": _digest(self.key, "modes", rec)}) + "\n")
+            if found is not None:
+                self._live[k] = found
+                return list(found)
+        if "error" in rec:
+            raise ModeNotFoundError(rec["error"])
+        return [Mode(omega=complex(d["omega_real"], d["omega_imag"]),
+                     W=complex(d["W_real"], d["W_imag"]), Q=d["Q"], fraction=d["fraction"],
+                     u=None) for d in rec["modes"]]
 
 
 def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
@@ -591,7 +687,8 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
         sweep: range, refinement and budget.
         comm: MPI communicator.
         cache: mesh cache folder.
-        outdir: folder for ``points.jsonl`` (resumable record of solved frequencies).
+        outdir: folder for ``points.jsonl`` and ``modes.jsonl`` (resumable records of the
+            solved frequencies and mode searches).
         progress: optional callback ``progress(message)``.
         model: a prebuilt :class:`DeviceModel` (else one is built), or any object with its
             ``comm``, ``dofs`` and ``evaluate(W)`` (e.g. a
@@ -607,6 +704,9 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
     comm = model.comm
     key = _run_key(cfg, sweep)
     record = Path(outdir) / "points.jsonl" if outdir is not None else None
+    # its mode solves too: one of a large model costs several frequencies' solves
+    searcher = (ModeRecord(model, record.with_name("modes.jsonl") if record else None, key)
+                if hasattr(model, "modes") else None)
     points = _load_points(record, key) if comm.rank == 0 else []
     points = comm.bcast(points, root=0)
     # a point depends on the model only (the key), but this spectrum is the sweep's range:
@@ -677,7 +777,7 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
         all 30 solves on a Q 4e3 line, none in the FWHM of a Q 3e5 one beside it).
         """
         spec = _assemble(points, sweep.polarization, sweep, model.dofs, 0.0, estimates=False)
-        fresh = [m for m in eigen_seeds(model, sweep, spec.resonances, too_sharp=too_sharp,
+        fresh = [m for m in eigen_seeds(searcher, sweep, spec.resonances, too_sharp=too_sharp,
                                         searched=searched, announce=announce)
                  if _new_mode(m, modes)]
         modes.extend(fresh)
@@ -732,7 +832,7 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
     if sweep.eigen and spec.resonances and hasattr(model, "modes"):
         if progress:
             progress(f"complex eigenfrequencies near {len(spec.resonances)} resonance(s)")
-        eigen_estimates(model, spec, known=modes)
+        eigen_estimates(searcher, spec, known=modes)
     for r, est in zip(spec.resonances, spec.q_estimates, strict=True):
         est["agreement"] = q_agreement(est, r, sweep.min_fwhm_samples)
     excess = excess_transmission(spec.W, spec.T)

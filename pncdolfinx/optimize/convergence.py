@@ -280,11 +280,13 @@ def sweep_window(W: float, W0: float, gamma: float) -> tuple[float, float]:
 def _sweep(model, cfg, opt, folder, say, n_points, max_solves, t0, like=None) -> dict:
     """Mode, then a sweep around it and the target: the summary of one model."""
     from pncdolfinx.params import Sweep
-    from pncdolfinx.spectrum import compute_spectrum
+    from pncdolfinx.spectrum import ModeRecord, compute_spectrum, model_key
     from pncdolfinx.viz import plot_spectrum
 
     W = opt.W
-    modes = model.modes(W, nev=4)
+    # (kept in the sweep's record: a resumed P3 sweep does not redo its 10 min mode solve)
+    modes = ModeRecord(model, folder / "modes.jsonl",
+                       model_key(cfg, opt.polarization)).modes(W, nev=4)
     mode = _cavity_mode(modes, W, like)
     if mode is not None:
         W0, gamma = mode.W.real, mode.W.real / mode.Q

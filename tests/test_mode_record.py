@@ -1,0 +1,115 @@
+"""A sweep's mode searches are kept in ``modes.jsonl``: a resumed sweep does not redo them."""
+
+import json
+
+import numpy as np
+import pytest
+from conftest import tiny_filter
+from mpi4py import MPI
+
+from pncdolfinx.solvers.modes import Mode, ModeNotFoundError
+from pncdolfinx.spectrum import ModeRecord
+
+
+def _mode(W, Q, fraction):
+    w = complex(W, -W / (2 * Q))
+    return Mode(omega=2 * np.pi * w, W=w, Q=Q, fraction=fraction, u=object())
+
+
+class _Model:
+    """Two modes about any centre above 0.5, none below; counts its searches."""
+
+    comm = MPI.COMM_SELF
+
+    def __init__(self):
+        self.calls = []
+
+    def modes(self, W, nev=4):
+        self.calls.append((W, nev))
+        if W < 0.5:
+            raise ModeNotFoundError(f"no eigenpair near W = {W}")
+        return [_mode(W + 1e-4, 2.2e5, 0.4), _mode(W - 3e-3, 80.0, 0.01)][:nev]
+
+
+def _same(a, b) -> bool:
+    return [(m.W, m.Q, m.fraction) for m in a] == [(m.W, m.Q, m.fraction) for m in b]
+
+
+def test_searches_are_taken_from_the_record_and_failures_kept(tmp_path):
+    path = tmp_path / "modes.jsonl"
+    model = _Model()
+    rec = ModeRecord(model, path, "k")
+    first = rec.modes(0.5935827, nev=4)
+    with pytest.raises(ModeNotFoundError, match="near W = 0.4"):
+        rec.modes(0.4)
+    assert rec.modes(0.5935827, nev=4) == first  # the same search: not solved again
+    assert len(model.calls) == 2 and rec.solved == 2
+
+    fresh = _Model()  # a resumed run
+    again = ModeRecord(fresh, path, "k")
+    got = again.modes(0.5935827, nev=4)
+    assert _same(got, first) and all(m.u is None for m in got)  # exact, without fields
+    with pytest.raises(ModeNotFoundError, match="near W = 0.4"):
+        again.modes(0.4)
+    assert fresh.calls == [] and again.solved == 0
+    again.modes(0.5935827, nev=1)  # another search (nev), another centre, another model
+    again.modes(0.6)
+    ModeRecord(fresh, path, "other model").modes(0.5935827, nev=4)
+    assert fresh.calls == [(0.5935827, 1), (0.6, 4), (0.5935827, 4)]
+
+
+@pytest.mark.parametrize("damage", ["cut line", "wrong number", "no modes", "not json"])
+def test_damaged_mode_records_are_searched_again(tmp_path, damage):
+    path = tmp_path / "modes.jsonl"
+    first = ModeRecord(_Model(), path, "k").modes(0.6)
+    ModeRecord(_Model(), path, "k").modes(0.7)
+    lines = path.read_text().splitlines()
+    rec = json.loads(lines[0])
+    if damage == "cut line":  # the crash's half-written last record
+        lines = [lines[1], lines[0][: len(lines[0]) // 2]]
+    elif damage == "wrong number":  # valid JSON, caught by the record's checksum
+        rec["modes"]["modes"][0]["Q"] *= 1.01
+        lines[0] = json.dumps(rec)
+    elif damage == "no modes":  # a checksum that matches a malformed record
+        from pncdolfinx.spectrum import _digest
+
+        body = {"W_target": 0.6, "nev": 4, "modes": [{"Q": "high"}]}
+        lines[0] = json.dumps({"key": "k", "modes": body, "sha256": _digest("k", "modes", body)})
+    else:
+        lines[0] = "{modes"
+    path.write_text("\n".join(lines) + ("" if damage == "cut line" else "\n"))
+    model = _Model()
+    rec = ModeRecord(model, path, "k")
+    assert _same(rec.modes(0.6), first) and model.calls == [(0.6, 4)]
+    assert rec.modes(0.7) and model.calls == [(0.6, 4)]  # the intact record is used
+    assert json.loads(path.read_text().splitlines()[-1])["modes"]["W_target"] == 0.6  # the
+    # new record starts on a line of its own
+
+
+def test_a_resumed_sweep_redoes_no_solve(tmp_path, mesh_cache):
+    """A second run into the same folder: no frequency and no mode solved, the same result."""
+    from pncdolfinx.params import Sweep
+    from pncdolfinx.spectrum import DeviceModel, compute_spectrum
+
+    cfg = tiny_filter(2, np.ones((2, 2)))  # its filled cell's mode: Q ~ 60 near 0.596
+    model = DeviceModel(cfg, "sh", cache=mesh_cache)
+    calls = {"modes": 0, "evaluate": 0}
+    modes, evaluate = model.modes, model.evaluate
+
+    def counted(name, f):
+        def g(*args, **kw):
+            calls[name] += 1
+            return f(*args, **kw)
+        return g
+
+    model.modes, model.evaluate = counted("modes", modes), counted("evaluate", evaluate)
+    sweep = Sweep(W_min=0.575, W_max=0.615, n_points=5, max_solves=12)
+    a = compute_spectrum(cfg, sweep, model=model, outdir=tmp_path)
+    assert calls["modes"] >= 1 and calls["evaluate"] >= 9  # (the seeds: one search)
+    assert a.modes and a.modes[0]["resolved"]
+    calls.update(modes=0, evaluate=0)
+    b = compute_spectrum(cfg, sweep, model=model, outdir=tmp_path)
+    assert calls == {"modes": 0, "evaluate": 0}
+    assert np.array_equal(a.W, b.W) and np.array_equal(a.T, b.T)
+    assert json.dumps(a.modes) == json.dumps(b.modes)  # (as text: a NaN strength)
+    assert json.dumps(a.poles) == json.dumps(b.poles)
