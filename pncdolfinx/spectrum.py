@@ -49,6 +49,12 @@ __all__ = [
 
 MIN_ELEMENTS_PER_WAVELENGTH = 6.0
 
+#: A frequency within this relative distance of a solved one is that one, on resume. A
+#: resumed sweep's window and ladder come from a new mode solve, whose eigenfrequency can
+#: differ from the first run's in its last digits (Fig. 11's P3 model: by 7e-14); the
+#: closest samples a sweep places are 0.2 linewidths apart, 2e-9 relative at Q 1e8.
+RESUME_TOL = 1e-10
+
 
 def check_resolution(cfg: DeviceConfig, W_max: float, *, force: bool = False) -> float:
     """Elements per shear wavelength at W_max; an error below 6 unless ``force``.
@@ -638,20 +644,25 @@ class ModeRecord:
         self.path = Path(path) if path is not None else None
         recs = _load_records(self.path, key, "modes") if self.comm.rank == 0 else []
         recs = self.comm.bcast(recs, root=0)
-        self._done = {(round(r["W_target"], 12), r["nev"]): r
-                      for r in recs if _valid_mode_record(r)}
-        self._live: dict = {}  # this run's own searches, with their fields
+        self._records = [r for r in recs if _valid_mode_record(r)]
+        self._live: dict[int, list] = {}  # this run's own searches (by record), with fields
         self.solved = 0  # mode solves made (not taken from the record)
+
+    def _find(self, W: float, nev: int) -> int | None:
+        for i, r in enumerate(self._records):  # (a search about the same centre: RESUME_TOL)
+            if r["nev"] == nev and abs(r["W_target"] - W) <= RESUME_TOL * abs(W):
+                return i
+        return None
 
     def modes(self, W_target: float, *, nev: int = 4) -> list:
         """``model.modes(W_target, nev=nev)``, from the record when it holds that search."""
         from pncdolfinx.solvers.modes import Mode, ModeNotFoundError
 
-        k = (round(float(W_target), 12), int(nev))
-        if k in self._live:
-            return list(self._live[k])
-        rec = self._done.get(k)
-        if rec is None:
+        W_target, nev = float(W_target), int(nev)
+        i = self._find(W_target, nev)
+        if i in self._live:
+            return list(self._live[i])
+        if i is None:
             found = None
             try:
                 found = self.model.modes(W_target, nev=nev)
@@ -659,17 +670,18 @@ class ModeRecord:
                                  for m in found]}
             except ModeNotFoundError as e:
                 rec = {"error": str(e)}
-            rec = self.comm.bcast({"W_target": float(W_target), "nev": int(nev), **rec},
-                                  root=0)
-            self._done[k] = rec
+            rec = self.comm.bcast({"W_target": W_target, "nev": nev, **rec}, root=0)
+            self._records.append(rec)
             self.solved += 1
             if self.path is not None and self.comm.rank == 0:
                 with self.path.open("a") as f:
                     f.write(json.dumps({"key": self.key, "modes": rec,
                                         "sha256": _digest(self.key, "modes", rec)}) + "\n")
             if found is not None:
-                self._live[k] = found
+                self._live[len(self._records) - 1] = found
                 return list(found)
+        else:
+            rec = self._records[i]
         if "error" in rec:
             raise ModeNotFoundError(rec["error"])
         return [Mode(omega=complex(d["omega_real"], d["omega_imag"]),
@@ -711,15 +723,20 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
     points = comm.bcast(points, root=0)
     # a point depends on the model only (the key), but this spectrum is the sweep's range:
     # points of another run's range in the same folder are kept on file, not used here
-    points = [p for p in points if sweep.W_min <= p["W"] <= sweep.W_max]
-    done = {round(p["W"], 12) for p in points}
+    points = [p for p in points
+              if sweep.W_min * (1 - RESUME_TOL) <= p["W"] <= sweep.W_max * (1 + RESUME_TOL)]
+    solved = [p["W"] for p in points]
+
+    def is_done(W: float) -> bool:
+        return any(abs(W - s) <= RESUME_TOL * abs(W) for s in solved)
+
     if points and progress:
         progress(f"resuming: {len(points)} frequencies already solved")
     timings: list[float] = []
 
     def run(Ws) -> None:
         for W in Ws:
-            if round(float(W), 12) in done:
+            if is_done(float(W)):
                 continue
             if len(points) >= sweep.max_solves:
                 return
@@ -727,7 +744,7 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
             p = model.evaluate(float(W))
             timings.append(time.perf_counter() - t0)
             points.append(p)
-            done.add(round(float(W), 12))
+            solved.append(float(W))
             if record is not None and comm.rank == 0:
                 with record.open("a") as f:
                     f.write(json.dumps({"key": key, "point": p,
@@ -760,7 +777,7 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
                 new = pole_points(spec.W, poles, min_samples=sweep.min_fwhm_samples)
                 new = new[(new >= sweep.W_min) & (new <= sweep.W_max)]
             new = new[(new > 0)]
-            if not len(new) or all(round(float(w), 12) in done for w in new):
+            if not len(new) or all(is_done(float(w)) for w in new):
                 return
             run(new)
 

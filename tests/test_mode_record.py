@@ -1,4 +1,5 @@
-"""A sweep's mode searches are kept in ``modes.jsonl``: a resumed sweep does not redo them."""
+"""A resumed sweep redoes no solve: its mode searches are kept in ``modes.jsonl``, and a
+frequency a last-digit away from a solved one (a new mode solve's window) is that one."""
 
 import json
 
@@ -56,6 +57,11 @@ def test_searches_are_taken_from_the_record_and_failures_kept(tmp_path):
     again.modes(0.6)
     ModeRecord(fresh, path, "other model").modes(0.5935827, nev=4)
     assert fresh.calls == [(0.5935827, 1), (0.6, 4), (0.5935827, 4)]
+    # about a centre a last digit away (a window from a new mode solve): the same search;
+    # 1e-8 away (a twentieth of a linewidth at Q 5e6): another
+    assert _same(again.modes(0.5935827 * (1 + 3e-14)), first) and len(fresh.calls) == 3
+    again.modes(0.5935827 * (1 + 1e-8))
+    assert len(fresh.calls) == 4
 
 
 @pytest.mark.parametrize("damage", ["cut line", "wrong number", "no modes", "not json"])
@@ -113,3 +119,31 @@ def test_a_resumed_sweep_redoes_no_solve(tmp_path, mesh_cache):
     assert np.array_equal(a.W, b.W) and np.array_equal(a.T, b.T)
     assert json.dumps(a.modes) == json.dumps(b.modes)  # (as text: a NaN strength)
     assert json.dumps(a.poles) == json.dumps(b.poles)
+
+
+def test_a_window_a_last_digit_away_reuses_the_solved_points(tmp_path, mesh_cache):
+    """A resumed converge sweep gets its window from a new mode solve, which can differ
+    from the first run's by 1e-13: its frequencies are the solved ones, not solved again."""
+    from pncdolfinx.params import Sweep
+    from pncdolfinx.spectrum import DeviceModel, compute_spectrum
+
+    cfg = tiny_filter(2, np.ones((2, 2)))
+    model = DeviceModel(cfg, "sh", cache=mesh_cache)
+    count = [0]
+    evaluate = model.evaluate
+
+    def counted(W):
+        count[0] += 1
+        return evaluate(W)
+
+    model.evaluate = counted
+    lo, hi = 0.5935665872645537, 0.5977057
+    kw = {"n_points": 3, "max_solves": 3, "eigen": False}
+    a = compute_spectrum(cfg, Sweep(W_min=lo, W_max=hi, **kw), model=model, outdir=tmp_path)
+    assert count[0] == 3
+    b = compute_spectrum(cfg, Sweep(W_min=lo * (1 + 2e-13), W_max=hi * (1 - 2e-13), **kw),
+                         model=model, outdir=tmp_path)
+    assert count[0] == 3 and np.array_equal(a.W, b.W) and np.array_equal(a.T, b.T)
+    c = compute_spectrum(cfg, Sweep(W_min=lo * (1 + 1e-8), W_max=hi, **kw), model=model,
+                         outdir=tmp_path)  # 1e-8 away: its own frequency (the lower end)
+    assert count[0] == 4 and c.W[0] == pytest.approx(lo * (1 + 1e-8), rel=1e-15)
