@@ -723,13 +723,18 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
     points = comm.bcast(points, root=0)
     # a point depends on the model only (the key), but this spectrum is the sweep's range:
     # points of another run's range in the same folder are kept on file, not used here
-    points = [p for p in points
-              if sweep.W_min * (1 - RESUME_TOL) <= p["W"] <= sweep.W_max * (1 + RESUME_TOL)]
-    solved = [p["W"] for p in points]
+    solved: list[float] = []
 
     def is_done(W: float) -> bool:
         return any(abs(W - s) <= RESUME_TOL * abs(W) for s in solved)
 
+    kept = []
+    for p in points:  # one of two records a last digit apart (a point solved again)
+        if sweep.W_min * (1 - RESUME_TOL) <= p["W"] <= sweep.W_max * (1 + RESUME_TOL) \
+                and not is_done(p["W"]):
+            kept.append(p)
+            solved.append(p["W"])
+    points = kept
     if points and progress:
         progress(f"resuming: {len(points)} frequencies already solved")
     timings: list[float] = []

@@ -125,7 +125,7 @@ def test_a_window_a_last_digit_away_reuses_the_solved_points(tmp_path, mesh_cach
     """A resumed converge sweep gets its window from a new mode solve, which can differ
     from the first run's by 1e-13: its frequencies are the solved ones, not solved again."""
     from pncdolfinx.params import Sweep
-    from pncdolfinx.spectrum import DeviceModel, compute_spectrum
+    from pncdolfinx.spectrum import DeviceModel, _point_digest, compute_spectrum
 
     cfg = tiny_filter(2, np.ones((2, 2)))
     model = DeviceModel(cfg, "sh", cache=mesh_cache)
@@ -144,6 +144,14 @@ def test_a_window_a_last_digit_away_reuses_the_solved_points(tmp_path, mesh_cach
     b = compute_spectrum(cfg, Sweep(W_min=lo * (1 + 2e-13), W_max=hi * (1 - 2e-13), **kw),
                          model=model, outdir=tmp_path)
     assert count[0] == 3 and np.array_equal(a.W, b.W) and np.array_equal(a.T, b.T)
+    with (tmp_path / "points.jsonl").open() as f:  # a point solved twice a last digit
+        twice = json.loads(f.readline())  # apart (by a version before the tolerance)
+    twice["point"]["W"] *= 1 + 7e-14
+    twice["sha256"] = _point_digest(twice["key"], twice["point"])
+    with (tmp_path / "points.jsonl").open("a") as f:
+        f.write(json.dumps(twice) + "\n")
+    d = compute_spectrum(cfg, Sweep(W_min=lo, W_max=hi, **kw), model=model, outdir=tmp_path)
+    assert count[0] == 3 and np.array_equal(a.W, d.W)  # one of the two is used
     c = compute_spectrum(cfg, Sweep(W_min=lo * (1 + 1e-8), W_max=hi, **kw), model=model,
                          outdir=tmp_path)  # 1e-8 away: its own frequency (the lower end)
     assert count[0] == 4 and c.W[0] == pytest.approx(lo * (1 + 1e-8), rel=1e-15)
