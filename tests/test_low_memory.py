@@ -6,6 +6,8 @@ factors, solves and frees it all, and a mode solve shifts K in place. These chec
 that route to the default one on a small device, and check that it leaves nothing behind.
 """
 
+import json
+
 import numpy as np
 import pytest
 from conftest import tiny_filter
@@ -114,3 +116,35 @@ def test_low_memory_on_two_ranks_out_of_core(tmp_path):
     a, b = np.array(sorted(got["modes"])), np.array(sorted(got["modes_ref"]))
     assert a.shape == b.shape and a.size
     assert np.abs(a - b).max() <= 1e-10 * np.abs(b).max()
+
+
+def test_pnc_spectrum_low_memory_gives_the_default_spectrum(tmp_path, monkeypatch):
+    """``pnc spectrum --low-memory``: each solve on its own (assembled, factored, freed),
+    the default's spectrum."""
+    from conftest import tiny_optimize_toml
+
+    from pncdolfinx.cli import main
+    from pncdolfinx.solvers.harmonic import HarmonicProblem
+
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(tiny_optimize_toml(2, "W = 0.55").split("[optimize]")[0]
+                   + "[spectrum]\nW_min = 0.54\nW_max = 0.56\nn_points = 3\n"
+                     "max_solves = 3\neigen = false\n")
+    alone = []
+    solve_alone = HarmonicProblem._solve_alone
+
+    def counted(self, *args):
+        alone.append(self)
+        return solve_alone(self, *args)
+
+    monkeypatch.setattr(HarmonicProblem, "_solve_alone", counted)
+    cache = str(tmp_path / "cache")
+    assert main(["spectrum", str(cfg), "-o", str(tmp_path / "a"), "--cache", cache,
+                 "--no-field"]) == 0
+    assert alone == []
+    assert main(["spectrum", str(cfg), "-o", str(tmp_path / "b"), "--cache", cache,
+                 "--no-field", "--low-memory"]) == 0
+    assert len(alone) == 6  # device and reference at each of the 3 frequencies
+    a, b = (json.loads((tmp_path / d / "spectrum.json").read_text()) for d in "ab")
+    assert a["W"] == b["W"]
+    assert np.allclose(b["T"], a["T"], rtol=1e-10, atol=0)
