@@ -568,12 +568,14 @@ def _point_digest(key: str, point: dict) -> str:
     return _digest(key, "point", point)
 
 
-def _load_records(path: Path | None, key: str, name: str) -> list:
-    """The ``name`` entries of this key's records in a ``.jsonl`` file (damaged ones left out).
+def _load_records(path: Path | None, key: str, name: str,
+                  damaged: list | None = None) -> list[tuple[int, object]]:
+    """The ``name`` entries of this key's records in a ``.jsonl`` file, with their lines.
 
     A last line cut by a crash is removed from the file, so the next record starts on a
-    line of its own; a record that is not JSON, is of another key or does not match its
-    checksum is skipped.
+    line of its own. A record that is not JSON, is not a keyed record or does not match its
+    checksum is damaged: it is left out, and its line number (1-based) is appended to
+    ``damaged`` (when given). Records of other keys (other models) are skipped.
     """
     if path is None or not path.exists():
         return []
@@ -582,29 +584,48 @@ def _load_records(path: Path | None, key: str, name: str) -> list:
         with open(path, "r+b") as fh:
             fh.truncate(data.rfind(b"\n") + 1)
         data = data[: data.rfind(b"\n") + 1]
+    bad = [] if damaged is None else damaged
     out = []
-    for line in data.decode("utf-8", errors="replace").splitlines():
+    for i, line in enumerate(data.decode("utf-8", errors="replace").splitlines(), start=1):
         try:
             rec = json.loads(line)
         except json.JSONDecodeError:
+            bad.append(i)
             continue
-        if not (isinstance(rec, dict) and rec.get("key") == key and name in rec):
+        if not (isinstance(rec, dict) and isinstance(rec.get("key"), str)):
+            bad.append(i)
+            continue
+        if rec["key"] != key:
             continue
         digest = rec.get("sha256")  # absent in records of earlier versions
-        if digest is not None and digest != _digest(key, name, rec[name]):
+        if name not in rec or (digest is not None and digest != _digest(key, name, rec[name])):
+            bad.append(i)
             continue
-        out.append(rec[name])
+        out.append((i, rec[name]))
     return out
 
 
-def _load_points(path: Path | None, key: str) -> list[dict]:
-    """The solved points of this run in ``points.jsonl`` (damaged records left out).
+def _load_points(path: Path | None, key: str, damaged: list | None = None) -> list[dict]:
+    """The solved points of this run in ``points.jsonl``.
 
-    A record that is damaged (:func:`_load_records`) or lacks its frequency is skipped:
-    its frequency is solved again.
+    A record that is damaged (:func:`_load_records`) or lacks its frequency is left out
+    (its line appended to ``damaged``): its frequency is solved again.
     """
-    return [p for p in _load_records(path, key, "point")
-            if isinstance(p, dict) and isinstance(p.get("W"), float)]
+    bad = [] if damaged is None else damaged
+    out = []
+    for i, p in _load_records(path, key, "point", bad):
+        if isinstance(p, dict) and isinstance(p.get("W"), float):
+            out.append(p)
+        else:
+            bad.append(i)
+    bad.sort()
+    return out
+
+
+def _damage_warning(path: Path, lines: list[int], what: str) -> str:
+    shown = ", ".join(str(i) for i in lines[:10]) + (", ..." if len(lines) > 10 else "")
+    return (f"warning: {path}: {len(lines)} damaged record(s) left out (line(s) {shown}): "
+            f"{what} solved again")
 
 
 _MODE_FIELDS = ("W_real", "W_imag", "omega_real", "omega_imag", "Q", "fraction")
@@ -636,15 +657,25 @@ class ModeRecord:
         model: anything with ``comm`` and ``modes(W, nev=...)``.
         path: the ``.jsonl`` record (None: nothing kept).
         key: the model's :func:`model_key`; records of other keys are ignored.
+        progress: callback ``progress(message)`` for the warning about damaged records
+            (left out: their searches are made again).
     """
 
-    def __init__(self, model, path: str | Path | None, key: str):
+    def __init__(self, model, path: str | Path | None, key: str, *, progress=None):
         self.model, self.key = model, key
         self.comm = model.comm
         self.path = Path(path) if path is not None else None
-        recs = _load_records(self.path, key, "modes") if self.comm.rank == 0 else []
-        recs = self.comm.bcast(recs, root=0)
-        self._records = [r for r in recs if _valid_mode_record(r)]
+        recs, bad = [], []
+        if self.comm.rank == 0:
+            for i, r in _load_records(self.path, key, "modes", bad):
+                if _valid_mode_record(r):
+                    recs.append(r)
+                else:
+                    bad.append(i)
+            bad.sort()
+        self._records, bad = self.comm.bcast((recs, bad), root=0)
+        if bad and progress is not None:
+            progress(_damage_warning(self.path, bad, "their mode searches are"))
         self._live: dict[int, list] = {}  # this run's own searches (by record), with fields
         self.solved = 0  # mode solves made (not taken from the record)
 
@@ -717,10 +748,13 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
     key = _run_key(cfg, sweep)
     record = Path(outdir) / "points.jsonl" if outdir is not None else None
     # its mode solves too: one of a large model costs several frequencies' solves
-    searcher = (ModeRecord(model, record.with_name("modes.jsonl") if record else None, key)
-                if hasattr(model, "modes") else None)
-    points = _load_points(record, key) if comm.rank == 0 else []
-    points = comm.bcast(points, root=0)
+    searcher = (ModeRecord(model, record.with_name("modes.jsonl") if record else None, key,
+                           progress=progress) if hasattr(model, "modes") else None)
+    damaged: list[int] = []
+    points = _load_points(record, key, damaged) if comm.rank == 0 else []
+    points, damaged = comm.bcast((points, damaged), root=0)
+    if damaged and progress:
+        progress(_damage_warning(record, damaged, "their frequencies are"))
     # a point depends on the model only (the key), but this spectrum is the sweep's range:
     # points of another run's range in the same folder are kept on file, not used here
     solved: list[float] = []

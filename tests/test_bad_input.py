@@ -393,8 +393,15 @@ def test_damaged_spectrum_records_are_solved_again(tmp_path, mesh_cache, damage)
     else:
         lines = [*lines[:-1], lines[-1][: len(lines[-1]) // 2]]
     pts.write_text("\n".join(lines) + ("" if damage == "cut line" else "\n"))
-    again = compute_spectrum(cfg, sweep, cache=mesh_cache, outdir=out)
+    said = []
+    again = compute_spectrum(cfg, sweep, cache=mesh_cache, outdir=out, progress=said.append)
     assert np.allclose(again.W, ref.W) and np.allclose(again.T, ref.T, rtol=1e-10)
+    warned = [m for m in said if "damaged record" in m]
+    if damage == "cut line":  # what a kill leaves: not reported
+        assert warned == []
+    else:  # reported, never left out silently
+        assert warned == [f"warning: {pts}: 1 damaged record(s) left out (line(s) 2): "
+                          "their frequencies are solved again"]
     for line in pts.read_text().splitlines()[-1:]:
         json.loads(line)  # the re-solved record starts on a line of its own
 

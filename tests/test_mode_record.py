@@ -84,8 +84,13 @@ def test_damaged_mode_records_are_searched_again(tmp_path, damage):
     else:
         lines[0] = "{modes"
     path.write_text("\n".join(lines) + ("" if damage == "cut line" else "\n"))
-    model = _Model()
-    rec = ModeRecord(model, path, "k")
+    model, said = _Model(), []
+    rec = ModeRecord(model, path, "k", progress=said.append)
+    if damage == "cut line":  # what a kill leaves: not a damaged record
+        assert said == []
+    else:
+        assert said == [f"warning: {path}: 1 damaged record(s) left out (line(s) 1): "
+                        "their mode searches are solved again"]
     assert _same(rec.modes(0.6), first) and model.calls == [(0.6, 4)]
     assert rec.modes(0.7) and model.calls == [(0.6, 4)]  # the intact record is used
     assert json.loads(path.read_text().splitlines()[-1])["modes"]["W_target"] == 0.6  # the

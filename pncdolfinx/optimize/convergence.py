@@ -285,8 +285,8 @@ def _sweep(model, cfg, opt, folder, say, n_points, max_solves, t0, like=None) ->
 
     W = opt.W
     # (kept in the sweep's record: a resumed P3 sweep does not redo its 10 min mode solve)
-    modes = ModeRecord(model, folder / "modes.jsonl",
-                       model_key(cfg, opt.polarization)).modes(W, nev=4)
+    modes = ModeRecord(model, folder / "modes.jsonl", model_key(cfg, opt.polarization),
+                       progress=say).modes(W, nev=4)
     mode = _cavity_mode(modes, W, like)
     if mode is not None:
         W0, gamma = mode.W.real, mode.W.real / mode.Q
