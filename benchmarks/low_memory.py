@@ -6,13 +6,15 @@ device and reference one after the other, each A(omega) assembled from its form 
 freed with its factors after its solve, K shifted in place for the mode solve), then by
 default (K and M of both problems assembled up front, both factorizations kept through
 the sweep). Each time it solves the mode near the target, then one frequency of the
-sweep (device and reference), then the next one. Prints, per rank, the peak resident
-memory of each step (from /proc/self/status, reset before it), the times, and their ratios
-measured in this run, and checks that the two routes give the same fluxes. Linux only.
+sweep (device and reference), then the next one, then a batch of three more as a sweep
+solves them (``evaluate_many``: with low memory the device at the three, then the
+reference, each analysed once). Prints, per rank, the peak resident memory of each step
+(from /proc/self/status, reset before it), the times, and their ratios measured in this
+run, and checks that the two routes give the same fluxes. Linux only.
 
     mpiexec -n 2 .venv/bin/python benchmarks/low_memory.py [CONFIG] [--design F] [--model M]
 
-Default: the Fig. 9b in-plane filter on P2 (about 1 M dofs, 3-4 min on 2 ranks). Add
+Default: the Fig. 9b in-plane filter on P2 (about 1 M dofs, 4-5 min on 2 ranks). Add
 ``--out-of-core FOLDER`` to put the factors on disk in both routes (the P3 route).
 """
 
@@ -51,6 +53,8 @@ def steps(cfg, opt, comm, cache, low_memory: bool):
     fluxes = step("first frequency", lambda: model.evaluate(opt.W))
     # (by default the next frequency reuses the symbolic analysis; low memory redoes it)
     step("next frequency", lambda: model.evaluate(opt.W * (1 + 1e-5)))
+    batch = [opt.W * (1 + k * 1e-5) for k in (2, 3, 4)]
+    step(f"batch of {len(batch)}", lambda: list(model.evaluate_many(batch)))
     dofs = model.dofs
     model.free()
     model = None  # (dropped before the next route's model is built)
@@ -101,6 +105,12 @@ def main() -> None:
         for name in a:
             print(f"time, {name:16s} {a[name][1]:6.1f} s low memory, {b[name][1]:6.1f} s "
                   f"default ({a[name][1] / b[name][1]:.2f})")
+        batch = next(n for n in a if n.startswith("batch of "))
+        n = int(batch.split()[-1])
+        per = a[batch][1] / n
+        print(f"low memory, a frequency in a batch of {n}: {per:.1f} s, against "
+              f"{a['next frequency'][1]:.1f} s alone ({per / a['next frequency'][1]:.2f}) "
+              f"and {b[batch][1] / n:.1f} s by default ({per / (b[batch][1] / n):.2f})")
         print(f"largest relative difference: fluxes {flux:.1e}, eigenfrequencies {mode:.1e}")
 
 

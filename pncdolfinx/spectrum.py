@@ -6,9 +6,10 @@ and Gamma_out, the paper's objective E(W) over Sigma_out, the transmission
 T = Phi_out(device) / Phi_out(reference) and the paper's in-run ratio Phi_out / Phi_in.
 A uniform sweep is refined adaptively around each dip and peak until its FWHM holds enough
 samples (:func:`pncdolfinx.analysis.spectra.refinement_points`). Every solved frequency is
-appended to ``points.jsonl`` in the output folder as it finishes, and every mode search
-to ``modes.jsonl``, so a crash loses at most the solve in flight and a rerun with the same
-configuration continues from there.
+appended to ``points.jsonl`` in the output folder as it finishes, every mode search to
+``modes.jsonl``, and (low memory, where the device is solved at a batch of frequencies
+before the reference) every device half to ``halves.jsonl``, so a crash loses at most the
+solve in flight and a rerun with the same configuration continues from there.
 """
 
 from __future__ import annotations
@@ -89,7 +90,10 @@ class DeviceModel:
             own A(omega), and a mode solve's K and M are freed after it
             (:class:`~pncdolfinx.solvers.harmonic.HarmonicProblem`'s ``low_memory``). For
             the models whose two problems do not fit side by side (the P3 model of
-            Fig. 11); the same results, slower per frequency.
+            Fig. 11); the same results, slower per frequency. A sweep
+            (:func:`compute_spectrum`) solves its frequencies in batches
+            (:meth:`evaluate_many`): the device at all of them, then the reference, each
+            analysed once a batch.
     """
 
     def __init__(self, cfg: DeviceConfig, polarization: str, *, comm=None, cache=None,
@@ -157,6 +161,50 @@ class DeviceModel:
             self.last_reference_field = ur
         self.last_field = u
         return out
+
+    def evaluate_many(self, Ws, *, devices: dict | None = None, on_device=None):
+        """:meth:`evaluate` at each of ``Ws``, yielded in order (a generator).
+
+        With ``low_memory`` (and a reference): the device at every frequency first, then
+        the reference at every frequency, each within its problem's
+        :meth:`~pncdolfinx.solvers.harmonic.HarmonicProblem.held` block, so that each
+        model's assembly pattern and symbolic analysis are made once a batch, not once a
+        frequency; one matrix is in memory at a time, as before. Otherwise the frequencies
+        one by one.
+
+        Args:
+            Ws: the frequencies.
+            devices: ``{W: device half}``: the device's part of a point (``W`` and the
+                quantities without the ``_ref`` suffix) solved before, for example by a
+                run that was killed before its reference solves; not solved again.
+            on_device: called with each device half as it is solved (low memory), so
+                that a caller can record it.
+
+        ``last_field`` is the device field of the last frequency solved.
+        """
+        Ws = [float(W) for W in Ws]
+        if not self.low_memory or self.reference is None:
+            for W in Ws:
+                yield self.evaluate(W)
+            return
+        halves = dict(devices or {})
+        with self.device.held():
+            for W in Ws:
+                if W in halves:
+                    continue
+                om = float(omega_hat_from_W(W))
+                u = self.device.solve(om)
+                halves[W] = {"W": W, **measure(self.device, u, om, "")}
+                self.last_field = u
+                if on_device is not None:
+                    on_device(halves[W])
+        with self.reference.held():
+            for W in Ws:
+                om = float(omega_hat_from_W(W))
+                ur = self.reference.solve(om)
+                self.last_reference_field = ur
+                yield {**halves[W], **measure(self.reference, ur, om, "_ref",
+                                              output=self.norm_port)}
 
 
 def harmonic_problem(cfg: DeviceConfig, layout, polarization: str, *, comm, cache=None,
@@ -730,8 +778,9 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
         sweep: range, refinement and budget.
         comm: MPI communicator.
         cache: mesh cache folder.
-        outdir: folder for ``points.jsonl`` and ``modes.jsonl`` (resumable records of the
-            solved frequencies and mode searches).
+        outdir: folder for ``points.jsonl``, ``modes.jsonl`` and ``halves.jsonl``
+            (resumable records of the solved frequencies, the mode searches and the device
+            halves of low-memory batches).
         progress: optional callback ``progress(message)``.
         model: a prebuilt :class:`DeviceModel` (else one is built), or any object with its
             ``comm``, ``dofs`` and ``evaluate(W)`` (e.g. a
@@ -773,26 +822,71 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
         progress(f"resuming: {len(points)} frequencies already solved")
     timings: list[float] = []
 
+    # the device halves of a low-memory batch, recorded until their references are solved
+    halves_path = record.with_name("halves.jsonl") if record is not None else None
+    bad_halves: list[int] = []
+    halves = ([h for _, h in _load_records(halves_path, key, "device", bad_halves)
+               if isinstance(h, dict) and isinstance(h.get("W"), float)]
+              if comm.rank == 0 and hasattr(model, "evaluate_many") else [])
+    halves, bad_halves = comm.bcast((halves, bad_halves), root=0)
+    if bad_halves and progress:
+        progress(_damage_warning(halves_path, bad_halves, "their device solves are"))
+
+    def near(W: float, among) -> float | None:
+        return next((x for x in among if abs(x - W) <= RESUME_TOL * abs(W)), None)
+
     def run(Ws) -> None:
-        for W in Ws:
-            if is_done(float(W)):
-                continue
-            if len(points) >= sweep.max_solves:
-                return
-            t0 = time.perf_counter()
-            p = model.evaluate(float(W))
-            timings.append(time.perf_counter() - t0)
-            points.append(p)
-            solved.append(float(W))
-            if record is not None and comm.rank == 0:
-                with record.open("a") as f:
-                    f.write(json.dumps({"key": key, "point": p,
-                                        "sha256": _point_digest(key, p)}) + "\n")
+        todo: list[float] = []
+        for W in map(float, Ws):
+            if not is_done(W) and near(W, todo) is None:
+                todo.append(W)
+        todo = todo[: max(0, sweep.max_solves - len(points))]
+        if not todo:
+            return
+        known = {}  # device halves of a killed batch: their frequencies are the halves'
+        for i, W in enumerate(todo):
+            h = near(W, [h["W"] for h in halves])
+            if h is not None:
+                todo[i] = h
+                known[h] = next(x for x in halves if x["W"] == h)
+        clock, spent = [time.perf_counter()], {}
+
+        def on_device(h: dict) -> None:
+            now = time.perf_counter()
+            spent[h["W"]], clock[0] = now - clock[0], now
+            halves.append(h)
+            if halves_path is not None and comm.rank == 0:
+                with halves_path.open("a") as f:
+                    f.write(json.dumps({"key": key, "device": h,
+                                        "sha256": _digest(key, "device", h)}) + "\n")
             if progress:
-                t = p["phi_out"] / p["phi_out_ref"] if p.get("phi_out_ref") else float("nan")
-                progress(f"[{len(points):3d}/{sweep.max_solves}] W = {W:.7f}  T = {t:.4f}  "
-                         f"Phi_out/Phi_in = {p['phi_out'] / p['phi_in']:.4f}  "
-                         f"({timings[-1]:.1f} s)")
+                progress(f"      device {len(spent)}/{len(todo) - len(known)} of the batch: "
+                         f"W = {h['W']:.7f}  ({spent[h['W']]:.1f} s; the references after)")
+
+        if hasattr(model, "evaluate_many"):
+            solutions = model.evaluate_many(todo, devices=known, on_device=on_device)
+        else:
+            solutions = (model.evaluate(W) for W in todo)
+        try:
+            for p in solutions:  # (to its end: the generator frees its held matrices)
+                W = p["W"]
+                now = time.perf_counter()
+                timings.append(now - clock[0] + spent.pop(W, 0.0))
+                clock[0] = now
+                points.append(p)
+                solved.append(W)
+                if record is not None and comm.rank == 0:
+                    with record.open("a") as f:
+                        f.write(json.dumps({"key": key, "point": p,
+                                            "sha256": _point_digest(key, p)}) + "\n")
+                if progress:
+                    t = (p["phi_out"] / p["phi_out_ref"] if p.get("phi_out_ref")
+                         else float("nan"))
+                    progress(f"[{len(points):3d}/{sweep.max_solves}] W = {W:.7f}  "
+                             f"T = {t:.4f}  Phi_out/Phi_in = {p['phi_out'] / p['phi_in']:.4f}  "
+                             f"({timings[-1]:.1f} s)")
+        finally:
+            solutions.close()
 
     extra = np.asarray(extra_W, dtype=float).ravel()
     run(np.unique(np.concatenate([np.linspace(sweep.W_min, sweep.W_max, sweep.n_points),

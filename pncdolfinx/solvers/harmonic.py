@@ -18,6 +18,7 @@ Energy quantities (time averages, e^{+i omega t}):
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -101,7 +102,8 @@ class HarmonicProblem:
             from its form, factors it, solves and frees it all (the next solve analyses
             and factors again), and a mode solve (:attr:`K`, :attr:`M`) assembles them
             for itself, to be freed by :meth:`free_operators`. Slower per solve (the
-            symbolic analysis and the assembly are redone), the same result.
+            symbolic analysis and the assembly are redone), the same result. Within
+            :meth:`held`, a batch of solves keeps its A(omega) and factors instead.
     """
 
     def __init__(self, dm, *, polarization: str, lam_hat: float, pml: PML | None = None,
@@ -136,6 +138,7 @@ class HarmonicProblem:
         self.b = self._load(force)
         self._A = None
         self._lu: Factorization | None = None
+        self._hold = False
 
     # ------------------------------------------------------------------ set-up
     def _check_pml(self, layout, resolution) -> None:
@@ -274,8 +277,10 @@ class HarmonicProblem:
         omega = self._check_omega(omega)
         if rhs is None and not self.has_source:
             raise ParameterError(f"{self.dm.layout.name} has no 'source' line to drive it")
-        if self.low_memory:
+        if self.low_memory and not self._hold:
             return self._solve_alone(omega, rhs)
+        if self.low_memory:
+            return self._solve_held(omega, rhs)
         if self._A is None:
             self._A = self.operator(omega)
             self._lu = Factorization(self._A, self.comm, symmetric=self.symmetric())
@@ -304,6 +309,45 @@ class HarmonicProblem:
         finally:
             lu.ksp.destroy()
             A.destroy()
+        u.x.scatter_forward()
+        return u
+
+    @contextmanager
+    def held(self):
+        """A batch of ``low_memory`` solves that keep their one matrix between them.
+
+        Inside the block each solve assembles A(omega) into the same matrix (from its form,
+        K and M still not kept) and factors it numerically: the assembly's sparsity and
+        MUMPS's symbolic analysis (the ordering, 39 s of a 3 min solve of Fig. 11's P3
+        model) are made once a batch instead of once a solve. The block frees them at its
+        end, on an error too. The memory is a single solve's. Without ``low_memory``
+        nothing changes (the default route keeps them anyway).
+        """
+        if not self.low_memory or self._hold:
+            yield self
+            return
+        self._hold = True
+        try:
+            yield self
+        finally:
+            self._hold = False
+            self.free_factors()
+
+    def _solve_held(self, omega, rhs) -> dolfinx.fem.Function:
+        """A ``low_memory`` solve within :meth:`held`: A(omega) and its analysis kept."""
+        if self._A is None:
+            self.free_operators()  # (K and M of a mode solve: not beside the factors)
+            self._A = self.operator(omega)
+            self._lu = Factorization(self._A, self.comm,
+                                     symmetric=self._is_symmetric(self._A))
+        else:
+            self._w2.value = omega**2
+            self._A.zeroEntries()
+            dolfinx.fem.petsc.assemble_matrix(self._A, self._a_form, bcs=self.bcs)
+            self._A.assemble()
+        self._lu.refactor()
+        u = dolfinx.fem.Function(self.V, name="u")
+        self._lu.solve(self.b if rhs is None else rhs, u.x.petsc_vec)
         u.x.scatter_forward()
         return u
 
