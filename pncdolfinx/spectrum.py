@@ -612,8 +612,17 @@ def _digest(key: str, name: str, value) -> str:
     return hashlib.sha256(body.encode()).hexdigest()[:16]
 
 
-def _point_digest(key: str, point: dict) -> str:
-    return _digest(key, "point", point)
+def _append_record(path: Path | None, key: str, name: str, value) -> None:
+    """Append a keyed, checksummed record (read back by :func:`_load_records`); rank 0 only."""
+    if path is not None:
+        with path.open("a") as f:
+            f.write(json.dumps({"key": key, name: value,
+                                "sha256": _digest(key, name, value)}) + "\n")
+
+
+def _same_W(W: float, other: float) -> bool:
+    """Whether two frequencies are one on resume (:data:`RESUME_TOL`)."""
+    return abs(W - other) <= RESUME_TOL * abs(W)
 
 
 def _load_records(path: Path | None, key: str, name: str,
@@ -729,7 +738,7 @@ class ModeRecord:
 
     def _find(self, W: float, nev: int) -> int | None:
         for i, r in enumerate(self._records):  # (a search about the same centre: RESUME_TOL)
-            if r["nev"] == nev and abs(r["W_target"] - W) <= RESUME_TOL * abs(W):
+            if r["nev"] == nev and _same_W(W, r["W_target"]):
                 return i
         return None
 
@@ -752,10 +761,8 @@ class ModeRecord:
             rec = self.comm.bcast({"W_target": W_target, "nev": nev, **rec}, root=0)
             self._records.append(rec)
             self.solved += 1
-            if self.path is not None and self.comm.rank == 0:
-                with self.path.open("a") as f:
-                    f.write(json.dumps({"key": self.key, "modes": rec,
-                                        "sha256": _digest(self.key, "modes", rec)}) + "\n")
+            if self.comm.rank == 0:
+                _append_record(self.path, self.key, "modes", rec)
             if found is not None:
                 self._live[len(self._records) - 1] = found
                 return list(found)
@@ -809,7 +816,7 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
     solved: list[float] = []
 
     def is_done(W: float) -> bool:
-        return any(abs(W - s) <= RESUME_TOL * abs(W) for s in solved)
+        return any(_same_W(W, s) for s in solved)
 
     kept = []
     for p in points:  # one of two records a last digit apart (a point solved again)
@@ -832,33 +839,28 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
     if bad_halves and progress:
         progress(_damage_warning(halves_path, bad_halves, "their device solves are"))
 
-    def near(W: float, among) -> float | None:
-        return next((x for x in among if abs(x - W) <= RESUME_TOL * abs(W)), None)
-
     def run(Ws) -> None:
         todo: list[float] = []
         for W in map(float, Ws):
-            if not is_done(W) and near(W, todo) is None:
+            if not is_done(W) and not any(_same_W(W, x) for x in todo):
                 todo.append(W)
         todo = todo[: max(0, sweep.max_solves - len(points))]
         if not todo:
             return
         known = {}  # device halves of a killed batch: their frequencies are the halves'
         for i, W in enumerate(todo):
-            h = near(W, [h["W"] for h in halves])
+            h = next((h for h in halves if _same_W(W, h["W"])), None)
             if h is not None:
-                todo[i] = h
-                known[h] = next(x for x in halves if x["W"] == h)
+                todo[i] = h["W"]
+                known[h["W"]] = h
         clock, spent = [time.perf_counter()], {}
 
         def on_device(h: dict) -> None:
             now = time.perf_counter()
             spent[h["W"]], clock[0] = now - clock[0], now
             halves.append(h)
-            if halves_path is not None and comm.rank == 0:
-                with halves_path.open("a") as f:
-                    f.write(json.dumps({"key": key, "device": h,
-                                        "sha256": _digest(key, "device", h)}) + "\n")
+            if comm.rank == 0:
+                _append_record(halves_path, key, "device", h)
             if progress:
                 progress(f"      device {len(spent)}/{len(todo) - len(known)} of the batch: "
                          f"W = {h['W']:.7f}  ({spent[h['W']]:.1f} s; the references after)")
@@ -875,10 +877,8 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
                 clock[0] = now
                 points.append(p)
                 solved.append(W)
-                if record is not None and comm.rank == 0:
-                    with record.open("a") as f:
-                        f.write(json.dumps({"key": key, "point": p,
-                                            "sha256": _point_digest(key, p)}) + "\n")
+                if comm.rank == 0:
+                    _append_record(record, key, "point", p)
                 if progress:
                     t = (p["phi_out"] / p["phi_out_ref"] if p.get("phi_out_ref")
                          else float("nan"))

@@ -135,14 +135,15 @@ def test_pnc_spectrum_low_memory_gives_the_default_spectrum(tmp_path, monkeypatc
     cfg.write_text(tiny_optimize_toml(2, "W = 0.55").split("[optimize]")[0]
                    + "[spectrum]\nW_min = 0.54\nW_max = 0.56\nn_points = 3\n"
                      "max_solves = 3\neigen = false\n")
-    held = []
-    solve_held = HarmonicProblem._solve_held
+    held = []  # the solves made within a held() batch
+    solve = HarmonicProblem.solve
 
     def counted(self, *args):
-        held.append(self)
-        return solve_held(self, *args)
+        if self._hold:
+            held.append(self)
+        return solve(self, *args)
 
-    monkeypatch.setattr(HarmonicProblem, "_solve_held", counted)
+    monkeypatch.setattr(HarmonicProblem, "solve", counted)
     cache = str(tmp_path / "cache")
     assert main(["spectrum", str(cfg), "-o", str(tmp_path / "a"), "--cache", cache,
                  "--no-field"]) == 0

@@ -130,7 +130,7 @@ def test_a_window_a_last_digit_away_reuses_the_solved_points(tmp_path, mesh_cach
     """A resumed converge sweep gets its window from a new mode solve, which can differ
     from the first run's by 1e-13: its frequencies are the solved ones, not solved again."""
     from pncdolfinx.params import Sweep
-    from pncdolfinx.spectrum import DeviceModel, _point_digest, compute_spectrum
+    from pncdolfinx.spectrum import DeviceModel, _digest, compute_spectrum
 
     cfg = tiny_filter(2, np.ones((2, 2)))
     model = DeviceModel(cfg, "sh", cache=mesh_cache)
@@ -152,7 +152,7 @@ def test_a_window_a_last_digit_away_reuses_the_solved_points(tmp_path, mesh_cach
     with (tmp_path / "points.jsonl").open() as f:  # a point solved twice a last digit
         twice = json.loads(f.readline())  # apart (by a version before the tolerance)
     twice["point"]["W"] *= 1 + 7e-14
-    twice["sha256"] = _point_digest(twice["key"], twice["point"])
+    twice["sha256"] = _digest(twice["key"], "point", twice["point"])
     with (tmp_path / "points.jsonl").open("a") as f:
         f.write(json.dumps(twice) + "\n")
     d = compute_spectrum(cfg, Sweep(W_min=lo, W_max=hi, **kw), model=model, outdir=tmp_path)

@@ -254,16 +254,24 @@ class HarmonicProblem:
         """
         omega = self._check_omega(omega)
         if self.low_memory and self._K is None:
-            if self._a_form is None:
-                self._w2 = dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(0.0))
-                self._a_form = dolfinx.fem.form(self._k_form - self._w2 * self._m_form)
-            self._w2.value = omega**2
-            # (diagonal 1 on the constrained rows: K's 1 minus omega^2 times M's 0)
-            A = dolfinx.fem.petsc.assemble_matrix(self._a_form, bcs=self.bcs)
-            A.assemble()
-            return A
+            return self._assemble_form(omega)
         A = self.K.copy()
         A.axpy(-(omega**2), self.M, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+        return A
+
+    def _assemble_form(self, omega: float, A=None):
+        """A(omega) assembled from the form k - omega^2 m (into ``A``, of its pattern, if given)."""
+        if self._a_form is None:
+            self._w2 = dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(0.0))
+            self._a_form = dolfinx.fem.form(self._k_form - self._w2 * self._m_form)
+        self._w2.value = omega**2
+        # (diagonal 1 on the constrained rows: K's 1 minus omega^2 times M's 0)
+        if A is None:
+            A = dolfinx.fem.petsc.assemble_matrix(self._a_form, bcs=self.bcs)
+        else:
+            A.zeroEntries()
+            dolfinx.fem.petsc.assemble_matrix(A, self._a_form, bcs=self.bcs)
+        A.assemble()
         return A
 
     def factor(self, omega: float) -> Factorization:
@@ -279,18 +287,26 @@ class HarmonicProblem:
             raise ParameterError(f"{self.dm.layout.name} has no 'source' line to drive it")
         if self.low_memory and not self._hold:
             return self._solve_alone(omega, rhs)
-        if self.low_memory:
-            return self._solve_held(omega, rhs)
+        # the default route, and low-memory solves within held(): A(omega) and its
+        # factorization's analysis kept from solve to solve
         if self._A is None:
+            if self.low_memory:
+                self.free_operators()  # (K and M of a mode solve: not beside the factors)
             self._A = self.operator(omega)
-            self._lu = Factorization(self._A, self.comm, symmetric=self.symmetric())
+            self._lu = Factorization(self._A, self.comm, symmetric=self._is_symmetric(self._A))
+        elif self.low_memory:  # (K and M not kept: reassembled from the form, same pattern)
+            self._assemble_form(omega, self._A)
         else:
             self.K.copy(self._A, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
             self._A.axpy(-(omega**2), self.M,
                          structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
         self._lu.refactor()
+        return self._apply(self._lu, rhs)
+
+    def _apply(self, lu: Factorization, rhs) -> dolfinx.fem.Function:
+        """The field of a factorized A(omega) for ``rhs`` (the source's load when None)."""
         u = dolfinx.fem.Function(self.V, name="u")
-        self._lu.solve(self.b if rhs is None else rhs, u.x.petsc_vec)
+        lu.solve(self.b if rhs is None else rhs, u.x.petsc_vec)
         u.x.scatter_forward()
         return u
 
@@ -304,13 +320,10 @@ class HarmonicProblem:
         lu = Factorization(A, self.comm, symmetric=self._is_symmetric(A))
         try:
             lu.refactor()
-            u = dolfinx.fem.Function(self.V, name="u")
-            lu.solve(self.b if rhs is None else rhs, u.x.petsc_vec)
+            return self._apply(lu, rhs)
         finally:
             lu.ksp.destroy()
             A.destroy()
-        u.x.scatter_forward()
-        return u
 
     @contextmanager
     def held(self):
@@ -332,24 +345,6 @@ class HarmonicProblem:
         finally:
             self._hold = False
             self.free_factors()
-
-    def _solve_held(self, omega, rhs) -> dolfinx.fem.Function:
-        """A ``low_memory`` solve within :meth:`held`: A(omega) and its analysis kept."""
-        if self._A is None:
-            self.free_operators()  # (K and M of a mode solve: not beside the factors)
-            self._A = self.operator(omega)
-            self._lu = Factorization(self._A, self.comm,
-                                     symmetric=self._is_symmetric(self._A))
-        else:
-            self._w2.value = omega**2
-            self._A.zeroEntries()
-            dolfinx.fem.petsc.assemble_matrix(self._A, self._a_form, bcs=self.bcs)
-            self._A.assemble()
-        self._lu.refactor()
-        u = dolfinx.fem.Function(self.V, name="u")
-        self._lu.solve(self.b if rhs is None else rhs, u.x.petsc_vec)
-        u.x.scatter_forward()
-        return u
 
     def _is_symmetric(self, A, rtol: float = 1e-12) -> bool:
         """:meth:`symmetric`, decided on A(omega) when K and M are not assembled."""
