@@ -317,6 +317,8 @@ def cmd_optimize(args) -> int:
         opt = dataclasses.replace(opt, iterations=args.iterations)
     if args.evaluator is not None:
         opt = dataclasses.replace(opt, evaluator=args.evaluator)
+    if args.seed is not None:  # another run of the same study: its own key, its own folder
+        opt = dataclasses.replace(opt, seed=args.seed)
     from pncdolfinx.resonance import gap_warning
     from pncdolfinx.spectrum import check_resolution
 
@@ -439,6 +441,9 @@ def _parser() -> argparse.ArgumentParser:
     op.add_argument("--iterations", type=int, help="override [optimize] iterations (adjoint)")
     op.add_argument("--evaluator", choices=("pixel", "condensed", "full"),
                     help="override [optimize] evaluator (default pixel)")
+    op.add_argument("--seed", type=int,
+                    help="override [optimize] seed (the GA's random stream; stage 2 uses "
+                         "seed + 1): another run of the same study")
     op.add_argument("--force", action="store_true",
                     help="run even below 6 elements per shear wavelength")
     op.add_argument("--no-spectrum", action="store_true",

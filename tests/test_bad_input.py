@@ -185,6 +185,15 @@ def test_optimizing_a_device_without_a_design_cell_is_refused(tmp_path, capsys):
     assert "no design cell to optimize" in capsys.readouterr().err
 
 
+def test_a_negative_seed_override_is_one_line(tmp_path, capsys):
+    cfg = tmp_path / "d.toml"
+    cfg.write_text('device = "drop_filter"\n[optimize]\nW = 0.6\nN = 8\n')
+    assert main(["optimize", str(cfg), "-o", str(tmp_path / "o"), "--seed", "-1"]) == 2
+    err = capsys.readouterr().err
+    assert "Optimization.seed" in err and "Traceback" not in err, err
+    assert not (tmp_path / "o").exists()  # refused before any work
+
+
 def _bad_config_error(tmp_path, capsys, command: str, text: bytes) -> str:
     """Run ``pnc COMMAND`` on a config of these bytes; it must exit 2: its stderr."""
     cfg = tmp_path / "bad.toml"
@@ -201,6 +210,7 @@ def _bad_config_error(tmp_path, capsys, command: str, text: bytes) -> str:
     ("optimize", b"[optimize]\nq_smooth = [-1.0]\n", "Optimization.q_smooth"),
     ("optimize", b"[optimize]\npolish_rounds = -3\n", "Optimization.polish_rounds"),
     ("optimize", b"[optimize]\npolish_q = 'high'\n", "Optimization.polish_q"),
+    ("optimize", b"[optimize]\nseed = -1\n", "Optimization.seed"),
     ("optimize", b"[optimize]\nN = 30\npixel_grid = 90\n", "Optimization.pixel_grid"),
     ("optimize", b"[optimize]\npixel_grid = 120\nevaluator = 'full'\n",
      "Optimization.pixel_grid"),

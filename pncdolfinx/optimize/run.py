@@ -148,6 +148,7 @@ class Optimization:
                not self.pixel_grid or self.evaluator == "pixel",
                "a finer pixel grid is for the pixel evaluator")
         check_count("Optimization", "ranks_per_group", self.ranks_per_group, minimum=1)
+        check_count("Optimization", "seed", self.seed)
         _check("Optimization", "ranks_per_group", self.ranks_per_group,
                self.evaluator == "full" or self.ranks_per_group == 1,
                "the pixel and condensed evaluators run on one rank per group")
