@@ -200,6 +200,53 @@ def test_converge_frees_each_model_before_the_next(tmp_path, monkeypatch):
         assert after[k] == pytest.approx(before[k], rel=1e-10), k
 
 
+def test_probe_modes_solves_t_at_a_mode_and_half_a_linewidth_either_side(tmp_path):
+    """probe_modes(): T at a cavity mode's W0 and W0 -+ W0/(2Q), one batch, low memory.
+
+    Probed here is the mode the sweep followed, whose sweep solved the same three
+    frequencies (by default it is left out): the probe must give the sweep's T there (the
+    default route, one frequency at a time, against a held low-memory batch), a dip at W0
+    and about half as deep at the sides (a Lorentzian line). A model not run,
+    and the optimizer's model, are refused by name.
+    """
+    import json
+
+    from conftest import tiny_optimize_toml
+    from mpi4py import MPI
+
+    from pncdolfinx.config import config_from_dict
+    from pncdolfinx.optimize.convergence import converge, probe_modes
+
+    d = tomllib.loads(tiny_optimize_toml(6, ""))
+    d.pop("optimize")
+    cfg = config_from_dict(d, source="tiny")
+    opt = Optimization(W=0.596, N=6, refine_generations=0)
+    solid = np.ones((6, 6), dtype=np.int8)
+    kw = dict(comm=MPI.COMM_WORLD, outdir=tmp_path, cache=tmp_path / "c")
+    out = converge(cfg, opt, solid, models=("remeshed",), max_solves=14, **kw)
+    mode = out["remeshed"]["mode"]  # (Q 62: a weak, broad line on this tiny device)
+    said = []
+    probes = probe_modes(cfg, opt, solid, model="remeshed", modes=[mode], low_memory=True,
+                         progress=said.append, **kw)
+    assert len(probes) == 1 and len(said) == 3
+    pr = probes[0]
+    swept = {p["W"]: p["phi_out"] / p["phi_out_ref"] for p in json.loads(
+        (tmp_path / "remeshed" / "spectrum.json").read_text())["points"]}
+    for W, T in zip(pr["W"], pr["T"]):
+        assert T == pytest.approx(swept[W], rel=1e-8, abs=1e-10), W
+    lo, mid, hi = pr["T"]
+    assert mid < min(lo, hi) < 1
+    # a Lorentzian dip is half as deep half a linewidth off (0.58 here: a sloped background)
+    assert 0.3 < ((1 - lo) + (1 - hi)) / 2 / (1 - mid) < 0.7
+    assert json.loads((tmp_path / "remeshed" / "probes.json").read_text()) == probes
+    followed = [m for m in out["remeshed"]["cavity_modes"] if m["W0"] == mode["W0"]]
+    assert followed  # (so the default, the other modes, leaves this one out)
+    with pytest.raises(ValueError, match="optimizer"):
+        probe_modes(cfg, opt, solid, model="optimizer", **kw)
+    with pytest.raises(ValueError, match="run converge.py --models p3"):
+        probe_modes(cfg, opt, solid, model="p3", **kw)
+
+
 def _converge_on_two_ranks(tmp_path, *args, timeout: float):
     """examples/paper/converge.py under mpiexec -n 2, cold cache, on the filled cell of the
     tiny drop filter: (the finished process, its results folder)."""

@@ -6,7 +6,10 @@ the cavity mode and a resolved sweep of T on the optimizer's own model, on the r
 device (P2), with cubic elements (P3) and on a finer P2 mesh. Writes
 RESULTS/converge/converge.json (one summary per model, shift of W0 in linewidths),
 a spectrum per model and the field at the optimizer's model's dip. Resumable: a model
-already in converge.json is skipped, and each sweep keeps its solved points.
+already in converge.json is skipped, and each sweep keeps its solved points. With
+``--probe``, T at each remeshed model's cavity modes that its sweep did not follow (a
+pair's second mode outside the window: bright or dark) goes to
+RESULTS/converge/<model>/probes.json.
 
     mpiexec -n 2 .venv/bin/python examples/paper/converge.py CONFIG RESULTS [--models ...]
 
@@ -28,7 +31,7 @@ def main(argv=None) -> int:
     from mpi4py import MPI
 
     from pncdolfinx.config import ConfigError, load_config, load_study, parse_design
-    from pncdolfinx.optimize.convergence import MODELS, converge, refresh
+    from pncdolfinx.optimize.convergence import MODELS, converge, probe_modes, refresh
     from pncdolfinx.params import ParameterError
 
     def load_design(path: Path):
@@ -57,6 +60,10 @@ def main(argv=None) -> int:
                         "(device and reference one after the other, each factorization "
                         "freed after its solve): slower, for models whose matrices do "
                         "not fit side by side")
+    p.add_argument("--probe", action="store_true",
+                   help="after the sweeps, solve T at each remeshed model's other cavity "
+                        "modes (W0 and W0 -+ W0/(2Q)): bright or dark "
+                        "(RESULTS/converge/<model>/probes.json)")
     p.add_argument("--refresh", action="store_true",
                    help="rebuild converge.json's summaries from the saved spectra (no solving)")
     args = p.parse_args(argv)
@@ -105,6 +112,16 @@ def main(argv=None) -> int:
     done = converge(cfg, opt, design, comm=comm, outdir=Path(args.results) / "converge",
                     models=models, cache=cache, progress=say, max_solves=args.max_solves,
                     low_memory=args.low_memory)
+    for name in models if args.probe else ():
+        if name == "optimizer":
+            continue  # (its sweep follows the pair on the optimizer's model)
+        if comm.rank == 0:
+            say(f"{name}: T at the cavity modes its sweep did not follow")
+        probes = probe_modes(cfg, opt, design, comm=comm, outdir=Path(args.results) / "converge",
+                             model=name, cache=cache, low_memory=args.low_memory, progress=say)
+        for pr in probes if comm.rank == 0 else ():
+            say(f"{name}: mode {pr['W0']:.7f} (Q {pr['Q']:.4g}): T = "
+                + " / ".join(f"{t:.4f}" for t in pr["T"]) + " at W0 - W0/(2Q), W0, W0 + W0/(2Q)")
     if comm.rank == 0:
         base = done.get("optimizer", {}).get("dip")
         if base:  # the headline check: the optimizer's dip is on its target

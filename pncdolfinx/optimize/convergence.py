@@ -241,6 +241,72 @@ def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progr
     return done
 
 
+def probe_modes(cfg, opt, design, *, comm, outdir, model: str, modes=None, cache=None,
+                low_memory: bool = False, progress=None) -> list[dict]:
+    """T at the cavity modes a model's sweep did not follow: is each bright or dark?
+
+    A near-degenerate pair's second mode can lie outside the sweep's window (six
+    linewidths about the mode it follows). For each mode, T is solved at its W0 and at
+    W0 -+ W0 / (2 Q), half its linewidth each side, all in one batch
+    (:meth:`~pncdolfinx.spectrum.DeviceModel.evaluate_many`) on the remeshed ``model``: a
+    bright mode dips at its W0 and recovers toward the sides, a dark one leaves T near 1.
+
+    Args:
+        cfg: the device configuration the optimization ran on.
+        opt: its :class:`~pncdolfinx.optimize.run.Optimization`.
+        design: the optimized 0/1 design.
+        comm: world communicator.
+        outdir: :func:`converge`'s folder; ``converge.json`` must hold ``model``.
+        model: ``remeshed``, ``p3`` or ``h``.
+        modes: ``[{"W0", "Q"}, ...]`` to probe; default: the model's ``cavity_modes``
+            other than the one its sweep followed.
+        cache: mesh cache folder.
+        low_memory: one matrix in memory at a time (as :func:`converge`).
+        progress: callback ``progress(message)`` (rank 0), one line a frequency.
+
+    Returns:
+        ``[{"W0", "Q", "T": [T(W0 - g/2), T(W0), T(W0 + g/2)], "W": [...]}, ...]`` (every
+        rank), also written to ``outdir/<model>/probes.json``.
+    """
+    from pncdolfinx.optimize.evaluate import with_design
+    from pncdolfinx.spectrum import DeviceModel
+
+    if model not in MODELS or model == "optimizer":
+        raise ValueError(f"probe_modes: model {model!r}: choose a remeshed model "
+                         f"({', '.join(MODELS[1:])})")
+    out = Path(outdir)
+    done = None
+    if comm.rank == 0:
+        path = out / "converge.json"
+        done = json.loads(path.read_text()) if path.exists() else {}
+    done = comm.bcast(done, root=0)
+    if model not in done:
+        raise ValueError(f"probe_modes: {out / 'converge.json'} has no {model!r} model: "
+                         f"run converge.py --models {model} first")
+    if modes is None:
+        followed = (done[model].get("mode") or {}).get("W0")
+        modes = [m for m in done[model].get("cavity_modes", []) if m["W0"] != followed]
+    Ws = [W for m in modes for W in (m["W0"] - m["W0"] / m["Q"] / 2, m["W0"],
+                                     m["W0"] + m["W0"] / m["Q"] / 2)]  # (as the sweep's)
+    if not Ws:
+        return []
+    dm = DeviceModel(refined(with_design(cfg, design), model), opt.polarization, comm=comm,
+                     cache=cache, low_memory=low_memory)
+    t0 = time.perf_counter()
+    T = []
+    for p in dm.evaluate_many(Ws):
+        T.append(p["phi_out"] / p["phi_out_ref"])
+        if progress is not None and comm.rank == 0:
+            progress(f"  {model}: W = {p['W']:.9f}  T = {T[-1]:.5f}  "
+                     f"({time.perf_counter() - t0:.0f} s)")
+    dm.free()
+    probes = [{"W0": m["W0"], "Q": m["Q"], "W": Ws[3 * i:3 * i + 3], "T": T[3 * i:3 * i + 3]}
+              for i, m in enumerate(modes)]
+    if comm.rank == 0:
+        write_json(out / model / "probes.json", probes)
+    return probes
+
+
 def _field(glued, layout, summary: dict, opt, out: Path) -> None:
     """``field.*`` of the optimizer's model at its dip (at the target without one)."""
     from mpi4py import MPI
