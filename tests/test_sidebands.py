@@ -232,15 +232,17 @@ def test_probe_modes_solves_t_at_a_mode_and_half_a_linewidth_either_side(tmp_pat
     pr = probes[0]
     swept = {p["W"]: p["phi_out"] / p["phi_out_ref"] for p in json.loads(
         (tmp_path / "remeshed" / "spectrum.json").read_text())["points"]}
-    for W, T in zip(pr["W"], pr["T"]):
+    for W, T in zip(pr["W"], pr["T"], strict=True):
         assert T == pytest.approx(swept[W], rel=1e-8, abs=1e-10), W
     lo, mid, hi = pr["T"]
     assert mid < min(lo, hi) < 1
     # a Lorentzian dip is half as deep half a linewidth off (0.58 here: a sloped background)
     assert 0.3 < ((1 - lo) + (1 - hi)) / 2 / (1 - mid) < 0.7
     assert json.loads((tmp_path / "remeshed" / "probes.json").read_text()) == probes
-    followed = [m for m in out["remeshed"]["cavity_modes"] if m["W0"] == mode["W0"]]
-    assert followed  # (so the default, the other modes, leaves this one out)
+    # by default the modes the sweep did not follow: here none (its one cavity mode)
+    assert [m["W0"] for m in out["remeshed"]["cavity_modes"]] == [mode["W0"]]
+    assert probe_modes(cfg, opt, solid, model="remeshed", **kw) == []
+    assert json.loads((tmp_path / "remeshed" / "probes.json").read_text()) == []
     with pytest.raises(ValueError, match="optimizer"):
         probe_modes(cfg, opt, solid, model="optimizer", **kw)
     with pytest.raises(ValueError, match="run converge.py --models p3"):

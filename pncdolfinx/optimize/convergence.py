@@ -288,7 +288,9 @@ def probe_modes(cfg, opt, design, *, comm, outdir, model: str, modes=None, cache
         modes = [m for m in done[model].get("cavity_modes", []) if m["W0"] != followed]
     Ws = [W for m in modes for W in (m["W0"] - m["W0"] / m["Q"] / 2, m["W0"],
                                      m["W0"] + m["W0"] / m["Q"] / 2)]  # (as the sweep's)
-    if not Ws:
+    if not Ws:  # (no other mode: nothing to solve, and no stale probes.json left)
+        if comm.rank == 0:
+            write_json(out / model / "probes.json", [])
         return []
     dm = DeviceModel(refined(with_design(cfg, design), model), opt.polarization, comm=comm,
                      cache=cache, low_memory=low_memory)
