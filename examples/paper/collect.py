@@ -662,7 +662,8 @@ def main(argv=None) -> int:
         ("W = 0.5190573 (-1%), seed 1", "fig10_minus_s1", ""),
         ("W = 0.5243017 (Fig. 9b)", "fig09b", "Q 123,381"),
         ("W = 0.5295448 (+1%)", "fig10_plus", "a cavity other than 9b's, larger Q"),
-        ("W = 0.5295448 (+1%), seed 1", "fig10_plus_s1", "")],
+        ("W = 0.5295448 (+1%), seed 1", "fig10_plus_s1", ""),
+        ("W = 0.5295448 (+1%), seed 2", "fig10_plus_s2", "")],
         before=numbers.get("fig10"))
     collected["fig12"] = intensity(res, "fig12", "fig11", (
         ("paper (intensity)", "", "6,949,943"), ("paper (T dip, Fig. 11)", "", "1,562,581")))
