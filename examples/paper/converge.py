@@ -119,6 +119,8 @@ def main(argv=None) -> int:
             say(f"{name}: T at the cavity modes its sweep did not follow")
         probes = probe_modes(cfg, opt, design, comm=comm, outdir=Path(args.results) / "converge",
                              model=name, cache=cache, low_memory=args.low_memory, progress=say)
+        if comm.rank == 0 and not probes:
+            say(f"{name}: no other cavity mode to probe")
         for pr in probes if comm.rank == 0 else ():
             say(f"{name}: mode {pr['W0']:.7f} (Q {pr['Q']:.4g}): T = "
                 + " / ".join(f"{t:.4f}" for t in pr["T"]) + " at W0 - W0/(2Q), W0, W0 + W0/(2Q)")
