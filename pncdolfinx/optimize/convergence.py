@@ -191,10 +191,7 @@ def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progr
 
     out = Path(outdir)
     path = out / "converge.json"
-    done = {}
-    if comm.rank == 0 and path.exists():
-        done = json.loads(path.read_text())
-    done = comm.bcast(done, root=0)
+    done = _read_done(out, comm)
     for name in models:
         if name in done and (name != "optimizer" or (out / "field.npz").exists()):
             say(f"{name}: done before (converge.json)")
@@ -241,6 +238,20 @@ def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progr
     return done
 
 
+def _read_done(out: Path, comm) -> dict:
+    """``out/converge.json`` as rank 0 reads it, on every rank (``{}`` before the first model)."""
+    done = {}
+    if comm.rank == 0 and (out / "converge.json").exists():
+        done = json.loads((out / "converge.json").read_text())
+    return comm.bcast(done, root=0)
+
+
+def _flanks(W0: float, Q: float) -> tuple[float, float, float]:
+    """W0 - W0/(2Q), W0, W0 + W0/(2Q): a line's centre and its half-maximum points."""
+    gamma = W0 / Q
+    return W0 - gamma / 2, W0, W0 + gamma / 2
+
+
 def probe_modes(cfg, opt, design, *, comm, outdir, model: str, modes=None, cache=None,
                 low_memory: bool = False, progress=None) -> list[dict]:
     """T at the cavity modes a model's sweep did not follow: is each bright or dark?
@@ -275,19 +286,14 @@ def probe_modes(cfg, opt, design, *, comm, outdir, model: str, modes=None, cache
         raise ValueError(f"probe_modes: model {model!r}: choose a remeshed model "
                          f"({', '.join(MODELS[1:])})")
     out = Path(outdir)
-    done = None
-    if comm.rank == 0:
-        path = out / "converge.json"
-        done = json.loads(path.read_text()) if path.exists() else {}
-    done = comm.bcast(done, root=0)
+    done = _read_done(out, comm)
     if model not in done:
         raise ValueError(f"probe_modes: {out / 'converge.json'} has no {model!r} model: "
                          f"run converge.py --models {model} first")
     if modes is None:
         followed = (done[model].get("mode") or {}).get("W0")
         modes = [m for m in done[model].get("cavity_modes", []) if m["W0"] != followed]
-    Ws = [W for m in modes for W in (m["W0"] - m["W0"] / m["Q"] / 2, m["W0"],
-                                     m["W0"] + m["W0"] / m["Q"] / 2)]  # (as the sweep's)
+    Ws = [W for m in modes for W in _flanks(m["W0"], m["Q"])]  # (as the sweep's)
     if not Ws:  # (no other mode: nothing to solve, and no stale probes.json left)
         if comm.rank == 0:
             write_json(out / model / "probes.json", [])
@@ -359,7 +365,8 @@ def _sweep(model, cfg, opt, folder, say, n_points, max_solves, t0, like=None) ->
     if mode is not None:
         W0, gamma = mode.W.real, mode.W.real / mode.Q
         lo, hi = sweep_window(W, W0, gamma)
-        extra = [W, W0, W0 - gamma / 2, W0 + gamma / 2]
+        below, _, above = _flanks(W0, mode.Q)
+        extra = [W, W0, below, above]
     else:
         lo, hi, extra = W * (1 - 3e-4), W * (1 + 3e-4), [W]
     say(f"sweeping {lo:.7f} .. {hi:.7f} ({model.dofs} dofs)"
