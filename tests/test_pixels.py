@@ -144,6 +144,33 @@ def test_pixel_evaluator_equals_the_glued_solve(pol, mesh_cache):
         assert res.seconds["phi_out"] == pytest.approx(phi_out, rel=1e-10)
 
 
+@pytest.mark.parametrize("kind", ["pixel", "condensed"])
+def test_an_evaluator_without_its_condensation_glues_the_same_device(kind, mesh_cache):
+    """condense=False (converge.py's optimizer's model): no condensation computed or read,
+    the glued device's T, E and cavity energy those of the condensed evaluator's to
+    round-off, and scoring a design refused by name instead of penalized."""
+    from pncdolfinx.optimize.condensed import CondensedEvaluator
+
+    def build(**kw):
+        if kind == "pixel":
+            return PixelEvaluator(tiny_filter(6), "sh", W["sh"], grid=12, cache=mesh_cache,
+                                  **kw)
+        return CondensedEvaluator(tiny_filter(30), "sh", W["sh"], cache=mesh_cache, **kw)
+
+    full, bare = build(), build(condense=False)
+    assert bare.precompute_info["condensed"] is False and not hasattr(bare, "S")
+    N = full.N
+    d = full.prepare(random_feasible_designs(N, 1, seed=5)[0])[0]
+    for w in (W["sh"], W["sh"] * 1.003):  # at the target and away from it
+        a, b = full.glued_device(d).evaluate(w), bare.glued_device(d).evaluate(w)
+        for k in ("phi_out", "phi_out_ref", "E", "cavity_energy"):
+            assert b[k] == pytest.approx(a[k], rel=1e-10), (k, w)
+    assert full.glued_device(d).evaluate(W["sh"])["E"] == pytest.approx(full.evaluate(d).E,
+                                                                        rel=1e-8)
+    with pytest.raises(RuntimeError, match="without its condensation"):
+        bare.evaluate(d)
+
+
 @pytest.mark.parametrize("pol", ["sh", pytest.param("inplane", marks=pytest.mark.slow)])
 def test_pixel_and_gmsh_cavities_agree_within_discretisation(pol, mesh_cache):
     """Same exterior, two cavity meshes of the same pixels.

@@ -2,7 +2,9 @@
 
 For each optimized filter in ``docs/figures/paper/numbers.json`` (written by
 ``examples/paper/collect.py``), the remeshed device with the committed design is solved at
-the documented sample frequency, and T must equal the documented T to 1e-4.
+the documented sample frequency, and T must equal the documented T to 1e-4. The designs of
+the GA studies (Figs. 5, 7 and 10), documented on the optimizer's model only, are solved
+again on that model.
 """
 
 import json
@@ -43,6 +45,63 @@ def test_documented_design_reproduces_its_transmission(fig, entry, mesh_cache):
     got = model.evaluate(check["W"])
     T = got["phi_out"] / got["phi_out_ref"]
     assert T == pytest.approx(check["T"], abs=1e-4), (fig, check)
+
+
+def _study_cases() -> list[tuple[str, str, dict]]:
+    """(figure, label, entry) of every GA study case (a run reported on the optimizer's model)."""
+    if not NUMBERS.exists():
+        return []
+    return [(fig, label, entry) for fig, cases in sorted(json.loads(NUMBERS.read_text()).items())
+            for label, entry in sorted(cases.items())
+            if isinstance(entry, dict) and "generations" in entry and "optimizer" in entry]
+
+
+def _studied():
+    """The study cases solved on the optimizer's model, once per (design, config)."""
+    seen, out = set(), []
+    for fig, label, entry in _study_cases():
+        if "check" in entry["optimizer"]:
+            key = (entry["design"], entry["config"])
+            if key not in seen:
+                seen.add(key)  # (named by its design: fig07_h1, fig10_plus_s2, ...)
+                out.append(pytest.param(fig, label, entry,
+                                        id=entry["design"].split("/")[-1][:-len("-design.txt")]))
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("studies")  # one at a time (5.7 GB each), beside the designs' group
+@pytest.mark.parametrize("fig, label, entry", _studied())
+def test_study_design_reproduces_its_transmission_on_the_optimizers_model(fig, label, entry,
+                                                                          mesh_cache):
+    from dataclasses import replace
+
+    from mpi4py import MPI
+
+    from pncdolfinx.config import load_config, load_study, parse_design
+    from pncdolfinx.optimize.run import make_evaluator
+
+    config = CONFIGS / entry["config"]
+    cfg, opt = load_config(config), load_study(config, "optimize")
+    design = parse_design(str(ROOT / "docs" / entry["design"]), 0)  # top row first
+    check = entry["optimizer"]["check"]
+    # the model converge.py reports on: the target's evaluator's exterior glued to the cavity
+    ev = make_evaluator(cfg, replace(opt, q_min=0.0), MPI.COMM_SELF, design.shape[0],
+                        cache=mesh_cache, condense=False)
+    model = ev.glued_device(design)
+    got = model.evaluate(check["W"])
+    model.free()
+    T = got["phi_out"] / got["phi_out_ref"]
+    assert T == pytest.approx(check["T"], abs=1e-4), (fig, label, check)
+
+
+def test_every_study_design_names_its_design_and_config():
+    """Each study case of numbers.json points at a committed design and a GA config."""
+    studies = _study_cases()
+    assert len(studies) >= 13  # Figs. 5, 7 and 10
+    for fig, _, entry in studies:
+        assert (ROOT / "docs" / entry["design"]).exists(), (fig, entry["design"])
+        assert "[optimize]" in (CONFIGS / entry["config"]).read_text(), (fig, entry["config"])
 
 
 def test_every_documented_figure_has_its_config():
@@ -111,8 +170,10 @@ def test_collect_rebuilds_a_study_table_from_numbers_alone(tmp_path):
 
     collect = _collect()
     before = json.loads(NUMBERS.read_text())["fig07"]
-    cases = [("H = 0", "fig07_h0", ""), ("H = a", "fig07_h1", "a broad drop"),
-             ("H = 2a", "fig07_h2", "the best Q"), ("H = 3a", "fig07_h3", "no filter")]
+    cases = [("H = 0", "fig07_h0", "", "fig07_h0.toml"),
+             ("H = a", "fig07_h1", "a broad drop", "fig07_h1.toml"),
+             ("H = 2a", "fig07_h2", "the best Q", "fig07_h2.toml"),
+             ("H = 3a", "fig07_h3", "no filter", "fig07_h3.toml")]
     numbers, table = collect.study(tmp_path, cases, before=before)
     assert numbers == before
     doc = (ROOT / "docs" / "reproduction.md").read_text()

@@ -347,18 +347,20 @@ def same_cavity(res: Path, fig: str, cases: list[tuple[str, str, str]],
     return numbers, table
 
 
-def study(res: Path, cases: list[tuple[str, str, str]],
+def study(res: Path, cases: list[tuple[str, str, str, str]],
           before: dict | None = None) -> tuple[dict, str] | None:
     """Figs. 5, 7 and 10: one GA run per case, each reported on the optimizer's model.
 
-    ``cases``: (label, result folder under ``res``, the paper's words). Each row: the
+    ``cases``: (label, result folder under ``res``, the paper's words, the GA's config
+    under examples/paper/). Each row: the
     generations run, the best fitness, and the dip of the optimizer's model's sweep
     (``converge.py --models optimizer``) with its Q from the FWHM and the eigenfrequency.
     A case this checkout has no run of keeps its numbers from ``before`` (the figure's
-    entry of numbers.json).
+    entry of numbers.json). Each case's entry names its design and config, for the slow
+    test that solves the design again on the optimizer's model.
     """
     rows, numbers, before = [], {}, before or {}
-    for label, folder, paper in cases:
+    for label, folder, paper, config in cases:
         run = res / folder
         if (run / "result.json").exists():
             result, gens = _ga_run(run, folder)
@@ -371,6 +373,7 @@ def study(res: Path, cases: list[tuple[str, str, str]],
         else:
             rows.append(f"| {label} | {paper} | not run | | | | | | |")
             continue
+        numbers[label].update(design=f"figures/paper/{folder}-design.txt", config=config)
         gens, model = numbers[label]["generations"], numbers[label]["optimizer"]
         d = model.get("dip")
         rows.append(f"| {label} | {paper} | {' + '.join(map(str, gens))} | "
@@ -385,7 +388,7 @@ def study(res: Path, cases: list[tuple[str, str, str]],
     table = ("| case | paper | generations | best fitness | dip W0 | offset (linewidths) "
              "| drop | Q (FWHM) | Q (eigen) |\n|---|---|---|---|---|---|---|---|---|\n"
              + "\n".join(rows))
-    for label, folder, _ in cases:
+    for label, folder, _, _ in cases:
         for src, name, alt in ((res / folder / "best_design.png", f"{folder}-design.png",
                                 "design"),
                                (res / folder / "converge" / "optimizer" / "spectrum.png",
@@ -649,21 +652,24 @@ def main(argv=None) -> int:
         ("H = 2a (Fig. 3b)", "fig03b", "0.6263142 (target)"),
         ("H = 3a", "fig08_h3", "resonance 0.6262974, Q 4,344,376")], before=numbers.get("fig08"))
     collected["fig07"] = study(res, [
-        ("H = 0", "fig07_h0", ""), ("H = a", "fig07_h1", "a broad drop"),
-        ("H = 2a", "fig07_h2", "the best Q"), ("H = 3a", "fig07_h3", "no filter")],
-        before=numbers.get("fig07"))
+        ("H = 0", "fig07_h0", "", "fig07_h0.toml"),
+        ("H = a", "fig07_h1", "a broad drop", "fig07_h1.toml"),
+        ("H = 2a", "fig07_h2", "the best Q", "fig07_h2.toml"),
+        ("H = 3a", "fig07_h3", "no filter", "fig07_h3.toml")], before=numbers.get("fig07"))
     collected["fig05"] = study(res, [
-        ("Sigma_out = 2a", "fig05_sigma_2a", "fails to filter"),
-        ("Sigma_out = 3a (Fig. 7, H = 2a)", "fig07_h2", "the Fig. 3b cavity"),
-        ("Sigma_out = 4a", "fig05_sigma_4a", "the Fig. 3b cavity")],
+        ("Sigma_out = 2a", "fig05_sigma_2a", "fails to filter", "fig05_opt_sigma_2a.toml"),
+        ("Sigma_out = 3a (Fig. 7, H = 2a)", "fig07_h2", "the Fig. 3b cavity",
+         "fig07_h2.toml"),
+        ("Sigma_out = 4a", "fig05_sigma_4a", "the Fig. 3b cavity", "fig05_opt_sigma_4a.toml")],
         before=numbers.get("fig05"))
-    collected["fig10"] = study(res, [
-        ("W = 0.5190573 (-1%)", "fig10_minus", "a cavity other than 9b's"),
-        ("W = 0.5190573 (-1%), seed 1", "fig10_minus_s1", ""),
-        ("W = 0.5243017 (Fig. 9b)", "fig09b", "Q 123,381"),
-        ("W = 0.5295448 (+1%)", "fig10_plus", "a cavity other than 9b's, larger Q"),
-        ("W = 0.5295448 (+1%), seed 1", "fig10_plus_s1", ""),
-        ("W = 0.5295448 (+1%), seed 2", "fig10_plus_s2", "")],
+    collected["fig10"] = study(res, [  # (a seed's run: its target's config and --seed S)
+        ("W = 0.5190573 (-1%)", "fig10_minus", "a cavity other than 9b's", "fig10_minus.toml"),
+        ("W = 0.5190573 (-1%), seed 1", "fig10_minus_s1", "", "fig10_minus_s1.toml"),
+        ("W = 0.5243017 (Fig. 9b)", "fig09b", "Q 123,381", "fig09b_p_drop.toml"),
+        ("W = 0.5295448 (+1%)", "fig10_plus", "a cavity other than 9b's, larger Q",
+         "fig10_plus.toml"),
+        ("W = 0.5295448 (+1%), seed 1", "fig10_plus_s1", "", "fig10_plus_s1.toml"),
+        ("W = 0.5295448 (+1%), seed 2", "fig10_plus_s2", "", "fig10_plus.toml")],
         before=numbers.get("fig10"))
     collected["fig12"] = intensity(res, "fig12", "fig11", (
         ("paper (intensity)", "", "6,949,943"), ("paper (T dip, Fig. 11)", "", "1,562,581")))

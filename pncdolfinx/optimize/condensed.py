@@ -27,6 +27,7 @@ in the mesh cache, so a resumed run does not redo it.
 from __future__ import annotations
 
 import hashlib
+import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -105,11 +106,15 @@ class CondensedEvaluator(Evaluator):
         q_smooth: evaluate at the complex frequency omega (1 - i / (2 Q_s)) instead of
             omega (a Lorentzian average of width omega / Q_s: the adjoint optimizer's
             regularisation near a resonance); the normalization E_ref stays real.
+        condense: False builds the exterior only, for :meth:`glued_device` (the optimizer's
+            model of a design, as ``converge.py`` and the reproduction test solve it): no
+            condensation is computed or read, and :meth:`evaluate` refuses.
     """
 
     def __init__(self, cfg: DeviceConfig, polarization: str, W: float, *, comm=None,
                  cache=None, e_star: float = 1 / 30, segments_per_pixel: int = 1,
-                 port: str = "", goal: str = "drop", q_smooth: float | None = None):
+                 port: str = "", goal: str = "drop", q_smooth: float | None = None,
+                 condense: bool = True):
         super().__init__(cfg, polarization, W, e_star=e_star, port=port, goal=goal)
         from mpi4py import MPI
 
@@ -131,6 +136,12 @@ class CondensedEvaluator(Evaluator):
         t0 = time.perf_counter()
         self.E_ref = reference_energy(cfg, polarization, W, comm=self.comm, cache=cache)
         self._build_exterior()
+        self.scratch = tempfile.mkdtemp(prefix="pnc-cavities-")  # (the gmsh cavity meshes)
+        self.condensed = bool(condense)
+        if not self.condensed:  # the exterior is kept assembled, for the glued device
+            self.precompute_info = {"cached": False, "condensed": False,
+                                    "seconds": time.perf_counter() - t0}
+            return
         folder = cache_dir(cache)
         folder.mkdir(parents=True, exist_ok=True)
         path = folder / f"condensed-{self._key()}.npz"
@@ -146,9 +157,13 @@ class CondensedEvaluator(Evaluator):
         # the in-plane locally resonant device, and a GA stage holds three evaluators a
         # rank) are assembled again when a glued solve asks for them
         self.ext.free_operators()
-        import tempfile
 
-        self.scratch = tempfile.mkdtemp(prefix="pnc-cavities-")
+    def evaluate(self, design) -> Evaluation:
+        """Fitness of a design (:meth:`Evaluator.evaluate`); refused without condensation."""
+        if not self.condensed:  # (raised here: a failing _solve is a penalized candidate)
+            raise RuntimeError("this evaluator was built without its condensation "
+                               "(condense=False): it glues devices, it does not score designs")
+        return super().evaluate(design)
 
     # ------------------------------------------------------------------ exterior
     def _build_exterior(self) -> None:

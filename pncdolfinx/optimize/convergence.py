@@ -206,9 +206,10 @@ def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progr
             if comm.rank == 0:
                 from pncdolfinx.optimize.run import make_evaluator
 
-                # the target's evaluator only: its model is the sweep's (no sidebands)
+                # the target's exterior only: its model is the sweep's (no sidebands, and
+                # no condensation: the glued device does not need it)
                 ev = make_evaluator(cfg, replace(opt, q_min=0.0), MPI.COMM_SELF,
-                                    design.shape[0], cache=cache)
+                                    design.shape[0], cache=cache, condense=False)
                 model = ev.glued_device(design)
                 summary = done.get(name) or _sweep(model, with_design(cfg, design), opt,
                                                    folder, say, n_points, max_solves, t0)

@@ -304,7 +304,7 @@ class PixelEvaluator(CondensedEvaluator):
 
     def __init__(self, cfg: DeviceConfig, polarization: str, W: float, *, grid: int | None = None,
                  comm=None, cache=None, e_star: float = 1 / 30, port: str = "",
-                 goal: str = "drop", q_smooth: float | None = None):
+                 goal: str = "drop", q_smooth: float | None = None, condense: bool = True):
         N = cfg.cavity.N
         grid = int(grid or N)
         if grid % N or grid % 2:
@@ -313,12 +313,15 @@ class PixelEvaluator(CondensedEvaluator):
         self.grid = grid
         super().__init__(cfg, polarization, W, comm=comm, cache=cache, e_star=e_star,
                          segments_per_pixel=grid // N, port=port, goal=goal,
-                         q_smooth=q_smooth)
+                         q_smooth=q_smooth, condense=condense)
         self.pixels = PixelCell(self.cell.rect, grid, polarization=polarization,
                                 degree=cfg.resolution.degree, lam_hat=cfg.material.lam_hat,
                                 geometry_order=cfg.resolution.geometry_order)
         pc = self.pixels
         self._bnd, self._match, self._inner = self._match_gamma(pc.coords, pc.bs)
+        self._bordered = None
+        if not self.condensed:  # (the glued device needs the pixel cell only)
+            return
         # the GA's path: the cavity condensed onto Gamma by nested dissection of the grid
         self.nested = GridCondensation(pc)
         gpos = np.full(pc.n_dofs, -1)

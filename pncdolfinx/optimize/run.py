@@ -247,7 +247,8 @@ def run_key(cfg, opt: Optimization) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
-def make_evaluator(cfg, opt: Optimization, comm, N: int, *, cache=None, world=None):
+def make_evaluator(cfg, opt: Optimization, comm, N: int, *, cache=None, world=None,
+                   condense: bool = True):
     """The evaluator that ``opt.evaluator`` names, for the design cell at N x N.
 
     The pixel evaluator meshes the cell on the finest grid of all stages (2N when the GA
@@ -258,6 +259,10 @@ def make_evaluator(cfg, opt: Optimization, comm, N: int, *, cache=None, world=No
     the k-th ones (each written to the cache), then every group reads the others' from the
     cache, so the set-up costs one condensation per group instead of all of them on every
     group.
+
+    ``condense=False`` (the pixel and condensed evaluators): the exterior without its
+    condensation, for :meth:`~pncdolfinx.optimize.condensed.CondensedEvaluator.glued_device`
+    only (minutes less set-up when the condensation is not cached).
     """
     import dataclasses
 
@@ -272,6 +277,11 @@ def make_evaluator(cfg, opt: Optimization, comm, N: int, *, cache=None, world=No
         cls = PixelEvaluator
     else:
         cls = CondensedEvaluator if opt.evaluator == "condensed" else FullEvaluator
+    if not condense:
+        if opt.evaluator == "full":
+            raise ParameterError("the full evaluator has no exterior to glue a cavity to "
+                                 "(condense=False is for the pixel and condensed evaluators)")
+        kw["condense"] = False
     freqs = [opt.W]
     if opt.q_min:
         from pncdolfinx.optimize.evaluate import SidebandEvaluator, sideband_frequencies
