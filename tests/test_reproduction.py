@@ -74,21 +74,14 @@ def _studied():
 @pytest.mark.parametrize("fig, label, entry", _studied())
 def test_study_design_reproduces_its_transmission_on_the_optimizers_model(fig, label, entry,
                                                                           mesh_cache):
-    from dataclasses import replace
-
-    from mpi4py import MPI
-
     from pncdolfinx.config import load_config, load_study, parse_design
-    from pncdolfinx.optimize.run import make_evaluator
+    from pncdolfinx.optimize.convergence import optimizer_model
 
     config = CONFIGS / entry["config"]
     cfg, opt = load_config(config), load_study(config, "optimize")
     design = parse_design(str(ROOT / "docs" / entry["design"]), 0)  # top row first
     check = entry["optimizer"]["check"]
-    # the model converge.py reports on: the target's evaluator's exterior glued to the cavity
-    ev = make_evaluator(cfg, replace(opt, q_min=0.0), MPI.COMM_SELF, design.shape[0],
-                        cache=mesh_cache, condense=False)
-    model = ev.glued_device(design)
+    model = optimizer_model(cfg, opt, design, cache=mesh_cache)  # the one converge.py reports
     got = model.evaluate(check["W"])
     model.free()
     T = got["phi_out"] / got["phi_out_ref"]

@@ -27,7 +27,7 @@ import numpy as np
 
 from pncdolfinx.atomic import write_json
 
-__all__ = ["MODELS", "converge", "refined"]
+__all__ = ["MODELS", "converge", "optimizer_model", "refined"]
 
 MODELS = ("optimizer", "remeshed", "p3", "h")
 
@@ -178,8 +178,6 @@ def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progr
         the dip (W0, efficiency, Q estimates, offset from the target in linewidths), T at the
         target, dofs, solves and seconds.
     """
-    from mpi4py import MPI
-
     from pncdolfinx.optimize.evaluate import with_design
     from pncdolfinx.parallel import idle_barrier
     from pncdolfinx.solvers import lu  # noqa: F401  (PETSc initializes on every rank, here:
@@ -204,18 +202,12 @@ def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progr
         summary = None
         if name == "optimizer":
             if comm.rank == 0:
-                from pncdolfinx.optimize.run import make_evaluator
-
-                # the target's exterior only: its model is the sweep's (no sidebands, and
-                # no condensation: the glued device does not need it)
-                ev = make_evaluator(cfg, replace(opt, q_min=0.0), MPI.COMM_SELF,
-                                    design.shape[0], cache=cache, condense=False)
-                model = ev.glued_device(design)
+                model = optimizer_model(cfg, opt, design, cache=cache)
                 summary = done.get(name) or _sweep(model, with_design(cfg, design), opt,
                                                    folder, say, n_points, max_solves, t0)
-                _field(model, ev.ext.dm.layout, summary, opt, out)  # (again, if deleted)
+                _field(model, model.ev.ext.dm.layout, summary, opt, out)  # (again, if deleted)
                 model.free()  # (the exterior's K and M: freed when the model was glued)
-                del model, ev
+                del model
             idle_barrier(comm)
             summary = comm.bcast(summary, root=0)
         else:
@@ -237,6 +229,21 @@ def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progr
             + (f"dip W0 = {d['W0']:.7f}, drop {100 * d['efficiency']:.2f}%, "
                f"Q (FWHM) {d['Q_fwhm']:.4g}" if d else "no dip found"))
     return done
+
+
+def optimizer_model(cfg, opt, design, *, cache=None):
+    """The design on the optimizer's own model: the target's exterior glued to its cavity.
+
+    One rank (``MPI.COMM_SELF``), as the GA scored it; no sidebands and no condensation
+    (the glued device needs neither). The model :func:`converge` reports as ``optimizer``.
+    """
+    from mpi4py import MPI
+
+    from pncdolfinx.optimize.run import make_evaluator
+
+    ev = make_evaluator(cfg, replace(opt, q_min=0.0), MPI.COMM_SELF, design.shape[0],
+                        cache=cache, condense=False)
+    return ev.glued_device(design)
 
 
 def _read_done(out: Path, comm) -> dict:
