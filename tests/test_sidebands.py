@@ -249,9 +249,10 @@ def test_probe_modes_solves_t_at_a_mode_and_half_a_linewidth_either_side(tmp_pat
         probe_modes(cfg, opt, solid, model="p3", **kw)
 
 
-def _converge_on_two_ranks(tmp_path, *args, timeout: float):
+def _converge_on_two_ranks(tmp_path, *args, timeout: float, optimize: str = ""):
     """examples/paper/converge.py under mpiexec -n 2, cold cache, on the filled cell of the
-    tiny drop filter: (the finished process, its results folder)."""
+    tiny drop filter (``optimize``: more lines of its [optimize] table): (the finished
+    process, its results folder)."""
     import os
     import subprocess
     import sys
@@ -262,7 +263,8 @@ def _converge_on_two_ranks(tmp_path, *args, timeout: float):
     if exe is None:
         pytest.skip("mpiexec not found")
     cfg = tmp_path / "t.toml"
-    cfg.write_text(tiny_optimize_toml(6, "W = 0.596\nN = 6\nrefine_generations = 0\n"))
+    cfg.write_text(tiny_optimize_toml(6, "W = 0.596\nN = 6\nrefine_generations = 0\n"
+                                         + optimize))
     res = tmp_path / "res"
     res.mkdir()
     np.savez(res / "best_design.npz", design=np.ones((6, 6), dtype=np.int8), fitness=0.9)
@@ -295,6 +297,18 @@ def test_converge_script_refuses_the_optimizers_model_alone_on_two_ranks(tmp_pat
     proc, res = _converge_on_two_ranks(tmp_path, "--models", "optimizer", timeout=300)
     assert proc.returncode == 2, proc.stdout[-2000:] + proc.stderr[-2000:]
     assert "runs on one rank" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (res / "converge").exists()
+
+
+@pytest.mark.mpi
+def test_converge_script_refuses_the_optimizers_model_of_the_full_evaluator(tmp_path):
+    """The full evaluator has no exterior to glue to: one line on every rank before any work
+    (it raised on rank 0 alone, inside the rank-0 branch, and left rank 1 waiting)."""
+    proc, res = _converge_on_two_ranks(tmp_path, "--models", "optimizer,remeshed",
+                                       timeout=300, optimize='evaluator = "full"\n')
+    assert proc.returncode == 2, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert 'evaluator = "full"' in proc.stderr and "t.toml" in proc.stderr
+    assert proc.stderr.count("error:") == 1 and "Traceback" not in proc.stderr
     assert not (res / "converge").exists()
 
 

@@ -86,6 +86,12 @@ def main(argv=None) -> int:
     bad = [m for m in models if m not in MODELS]
     if bad:
         p.error(f"unknown model(s) {', '.join(bad)}: choose from {', '.join(MODELS)}")
+    if "optimizer" in models and opt.evaluator == "full":  # (every rank: the same config)
+        if comm.rank == 0:
+            print(f"error: {args.config}: [optimize] evaluator = \"full\" has no optimizer's "
+                  "model to glue a design to (converge.py needs the pixel or condensed "
+                  "evaluator's exterior): leave out --models optimizer", file=sys.stderr)
+        return 2
     if models == ["optimizer"] and comm.size > 1:
         # the optimizer's model is solved on rank 0 alone; on its own, under mpiexec, the
         # ranks then left PETSc in different states and hung in its clean-up at exit,
