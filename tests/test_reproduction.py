@@ -185,3 +185,49 @@ def test_collect_fills_an_empty_block_without_touching_the_next():
     again = collect._replace(got, "new", "newer")  # a filled block is replaced whole
     assert "newer\n<!-- /collect -->\nverdict" in again and "new table" not in again
     assert again.endswith("<!-- collect:old -->\nold table\n<!-- /collect -->\nend\n")
+
+
+def _rank_p(hi: list[float], lo: list[float]) -> float:
+    """Exact one-sided rank-test p by enumerating every split of the pooled runs."""
+    from itertools import combinations
+
+    pooled = hi + lo
+
+    def u(h, rest):  # pairs won by h
+        return sum(a > b for a in h for b in rest)
+
+    seen = u(hi, lo)
+    splits = list(combinations(range(len(pooled)), len(hi)))
+    extreme = sum(u([pooled[i] for i in s], [pooled[j] for j in range(len(pooled))
+                                             if j not in s]) >= seen for s in splits)
+    return extreme / len(splits)
+
+
+def test_collect_ranks_two_targets_by_their_runs_q():
+    """Fig. 10's ranking line: pairs won and the exact rank-test p, by enumeration."""
+    import re
+
+    collect = _collect()
+
+    def runs(qs, prefix):
+        return {f"{prefix}, seed {i}": {"optimizer": {"dip": {"Q_eigen": q}}}
+                for i, q in enumerate(qs)}
+
+    lo, hi = [2.3e5, 2.5e5, 2.8e5, 2.6e5], [1.8e5, 3.5e5, 6.3e5]
+    line = collect.ranking(runs(lo, "low") | runs(hi, "high") | runs([7e5], "centre"),
+                           "low", "high")
+    won = sum(h > x for h in hi for x in lo)
+    assert f"in {won} of the 12 pairs" in line
+    assert float(re.search(r"p = ([0-9.e-]+) ", line).group(1)) == pytest.approx(
+        _rank_p(hi, lo), rel=1e-3)
+    assert "4 runs, mean 255,000" in line and "can give: 0.0286" in line  # 1 / C(7, 3)
+    # all of the higher target above: the smallest p; all below: p = 1
+    sep = collect.ranking(runs([1, 2, 3], "low") | runs([4, 5, 6], "high"), "low", "high")
+    assert "in 9 of the 9 pairs" in sep and "p = 0.05 " in sep
+    assert "p = 1 " in collect.ranking(runs([4, 5, 6], "low") | runs([1, 2, 3], "high"),
+                                       "low", "high")
+    assert collect.ranking(runs([1], "low") | runs([4, 5], "high"), "low", "high") is None
+    # the document's own runs
+    fig10 = json.loads(NUMBERS.read_text())["fig10"]
+    doc = (ROOT / "docs" / "reproduction.md").read_text()
+    assert collect.ranking(fig10, "W = 0.5190573 (-1%)", "W = 0.5295448 (+1%)") in doc

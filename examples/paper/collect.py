@@ -399,6 +399,38 @@ def study(res: Path, cases: list[tuple[str, str, str, str]],
     return numbers, table
 
 
+def ranking(numbers: dict, low: str, high: str) -> str | None:
+    """Fig. 10: do the GA runs of one target give larger Q than those of another?
+
+    ``numbers``: a study's cases; ``low``, ``high``: the label prefixes of the two targets'
+    runs (every seed of a target). Compares their Q (eigen) on the optimizer's model: the
+    means, the pairs (one run of each target) won by the higher target, and the exact
+    one-sided Mann-Whitney p that the higher target's Q is larger, beside the smallest p
+    so many runs could give (all of one target above all of the other). ``None`` when
+    either target has fewer than two runs with a Q.
+    """
+    from math import comb
+
+    from scipy.stats import mannwhitneyu
+
+    def q(prefix):
+        return [n["optimizer"]["dip"]["Q_eigen"] for label, n in numbers.items()
+                if label.startswith(prefix) and (n.get("optimizer") or {}).get("dip")
+                and n["optimizer"]["dip"].get("Q_eigen")]
+
+    lo, hi = q(low), q(high)
+    if len(lo) < 2 or len(hi) < 2:
+        return None
+    won = sum(h > x for h in hi for x in lo) + 0.5 * sum(h == x for h in hi for x in lo)
+    p = mannwhitneyu(hi, lo, alternative="greater", method="exact").pvalue
+    return (f"Q (eigen) over runs: {low}: {len(lo)} runs, mean {np.mean(lo):,.0f} "
+            f"({min(lo):,.0f}-{max(lo):,.0f}); {high}: {len(hi)} runs, mean "
+            f"{np.mean(hi):,.0f} ({min(hi):,.0f}-{max(hi):,.0f}). {high} has the larger Q "
+            f"in {won:g} of the {len(lo) * len(hi)} pairs; one-sided Mann-Whitney p = "
+            f"{p:.3g} (the smallest {len(hi)} against {len(lo)} runs can give: "
+            f"{1 / comb(len(lo) + len(hi), len(lo)):.3g}).")
+
+
 def _mode_q(spec: dict, r: dict) -> float | None:
     """Q of the spectrum's cavity mode nearest resonance ``r``, when it lies within the line."""
     modes = [m for m in spec.get("modes", []) if m.get("Q")]
@@ -672,6 +704,13 @@ def main(argv=None) -> int:
         ("W = 0.5295448 (+1%), seed 1", "fig10_plus_s1", "", "fig10_plus_s1.toml"),
         ("W = 0.5295448 (+1%), seed 2", "fig10_plus_s2", "", "fig10_plus.toml")],
         before=numbers.get("fig10"))
+    if collected["fig10"]:
+        cases, table = collected["fig10"]
+        rank = ranking(cases, "W = 0.5190573 (-1%)", "W = 0.5295448 (+1%)")
+        if rank:  # below the table, above its pictures
+            rows, _, pictures = table.partition("\n\n")
+            collected["fig10"] = cases, f"{rows}\n\n{rank}" + (f"\n\n{pictures}"
+                                                               if pictures else "")
     collected["fig12"] = intensity(res, "fig12", "fig11", (
         ("paper (intensity)", "", "6,949,943"), ("paper (T dip, Fig. 11)", "", "1,562,581")))
     collected["fig13"] = same_cavity(res, "fig13", [
