@@ -698,11 +698,13 @@ def main(argv=None) -> int:
         ("W = 0.5190573 (-1%)", "fig10_minus", "a cavity other than 9b's", "fig10_minus.toml"),
         ("W = 0.5190573 (-1%), seed 1", "fig10_minus_s1", "", "fig10_minus_s1.toml"),
         ("W = 0.5190573 (-1%), seed 2", "fig10_minus_s2", "", "fig10_minus.toml"),
+        ("W = 0.5190573 (-1%), seed 3", "fig10_minus_s3", "", "fig10_minus.toml"),
         ("W = 0.5243017 (Fig. 9b)", "fig09b", "Q 123,381", "fig09b_p_drop.toml"),
         ("W = 0.5295448 (+1%)", "fig10_plus", "a cavity other than 9b's, larger Q",
          "fig10_plus.toml"),
         ("W = 0.5295448 (+1%), seed 1", "fig10_plus_s1", "", "fig10_plus_s1.toml"),
-        ("W = 0.5295448 (+1%), seed 2", "fig10_plus_s2", "", "fig10_plus.toml")],
+        ("W = 0.5295448 (+1%), seed 2", "fig10_plus_s2", "", "fig10_plus.toml"),
+        ("W = 0.5295448 (+1%), seed 3", "fig10_plus_s3", "", "fig10_plus.toml")],
         before=numbers.get("fig10"))
     if collected["fig10"]:
         cases, table = collected["fig10"]
