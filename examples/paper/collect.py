@@ -348,7 +348,7 @@ def same_cavity(res: Path, fig: str, cases: list[tuple[str, str, str]],
 
 
 def study(res: Path, cases: list[tuple[str, str, str, str]],
-          before: dict | None = None) -> tuple[dict, str] | None:
+          before: dict | None = None, summary=None) -> tuple[dict, str] | None:
     """Figs. 5, 7 and 10: one GA run per case, each reported on the optimizer's model.
 
     ``cases``: (label, result folder under ``res``, the paper's words, the GA's config
@@ -357,7 +357,8 @@ def study(res: Path, cases: list[tuple[str, str, str, str]],
     (``converge.py --models optimizer``) with its Q from the FWHM and the eigenfrequency.
     A case this checkout has no run of keeps its numbers from ``before`` (the figure's
     entry of numbers.json). Each case's entry names its design and config, for the slow
-    test that solves the design again on the optimizer's model.
+    test that solves the design again on the optimizer's model. ``summary(numbers)``: a
+    line under the table (``None``: none), as Fig. 10's :func:`ranking`.
     """
     rows, numbers, before = [], {}, before or {}
     for label, folder, paper, config in cases:
@@ -388,6 +389,9 @@ def study(res: Path, cases: list[tuple[str, str, str, str]],
     table = ("| case | paper | generations | best fitness | dip W0 | offset (linewidths) "
              "| drop | Q (FWHM) | Q (eigen) |\n|---|---|---|---|---|---|---|---|---|\n"
              + "\n".join(rows))
+    line = summary(numbers) if summary else None
+    if line:
+        table += f"\n\n{line}"
     for label, folder, _, _ in cases:
         for src, name, alt in ((res / folder / "best_design.png", f"{folder}-design.png",
                                 "design"),
@@ -421,8 +425,8 @@ def ranking(numbers: dict, low: str, high: str) -> str | None:
     lo, hi = q(low), q(high)
     if len(lo) < 2 or len(hi) < 2:
         return None
-    won = sum(h > x for h in hi for x in lo) + 0.5 * sum(h == x for h in hi for x in lo)
-    p = mannwhitneyu(hi, lo, alternative="greater", method="exact").pvalue
+    test = mannwhitneyu(hi, lo, alternative="greater", method="exact")
+    won, p = test.statistic, test.pvalue  # U: the pairs won by ``high`` (a tie counts 1/2)
     return (f"Q (eigen) over runs: {low}: {len(lo)} runs, mean {np.mean(lo):,.0f} "
             f"({min(lo):,.0f}-{max(lo):,.0f}); {high}: {len(hi)} runs, mean "
             f"{np.mean(hi):,.0f} ({min(hi):,.0f}-{max(hi):,.0f}). {high} has the larger Q "
@@ -694,25 +698,18 @@ def main(argv=None) -> int:
          "fig07_h2.toml"),
         ("Sigma_out = 4a", "fig05_sigma_4a", "the Fig. 3b cavity", "fig05_opt_sigma_4a.toml")],
         before=numbers.get("fig05"))
+    minus, plus = "W = 0.5190573 (-1%)", "W = 0.5295448 (+1%)"  # (a seed's label: + seed)
     collected["fig10"] = study(res, [  # (a seed's run: its target's config and --seed S)
-        ("W = 0.5190573 (-1%)", "fig10_minus", "a cavity other than 9b's", "fig10_minus.toml"),
-        ("W = 0.5190573 (-1%), seed 1", "fig10_minus_s1", "", "fig10_minus_s1.toml"),
-        ("W = 0.5190573 (-1%), seed 2", "fig10_minus_s2", "", "fig10_minus.toml"),
-        ("W = 0.5190573 (-1%), seed 3", "fig10_minus_s3", "", "fig10_minus.toml"),
+        (minus, "fig10_minus", "a cavity other than 9b's", "fig10_minus.toml"),
+        (f"{minus}, seed 1", "fig10_minus_s1", "", "fig10_minus_s1.toml"),
+        (f"{minus}, seed 2", "fig10_minus_s2", "", "fig10_minus.toml"),
+        (f"{minus}, seed 3", "fig10_minus_s3", "", "fig10_minus.toml"),
         ("W = 0.5243017 (Fig. 9b)", "fig09b", "Q 123,381", "fig09b_p_drop.toml"),
-        ("W = 0.5295448 (+1%)", "fig10_plus", "a cavity other than 9b's, larger Q",
-         "fig10_plus.toml"),
-        ("W = 0.5295448 (+1%), seed 1", "fig10_plus_s1", "", "fig10_plus_s1.toml"),
-        ("W = 0.5295448 (+1%), seed 2", "fig10_plus_s2", "", "fig10_plus.toml"),
-        ("W = 0.5295448 (+1%), seed 3", "fig10_plus_s3", "", "fig10_plus.toml")],
-        before=numbers.get("fig10"))
-    if collected["fig10"]:
-        cases, table = collected["fig10"]
-        rank = ranking(cases, "W = 0.5190573 (-1%)", "W = 0.5295448 (+1%)")
-        if rank:  # below the table, above its pictures
-            rows, _, pictures = table.partition("\n\n")
-            collected["fig10"] = cases, f"{rows}\n\n{rank}" + (f"\n\n{pictures}"
-                                                               if pictures else "")
+        (plus, "fig10_plus", "a cavity other than 9b's, larger Q", "fig10_plus.toml"),
+        (f"{plus}, seed 1", "fig10_plus_s1", "", "fig10_plus_s1.toml"),
+        (f"{plus}, seed 2", "fig10_plus_s2", "", "fig10_plus.toml"),
+        (f"{plus}, seed 3", "fig10_plus_s3", "", "fig10_plus.toml")],
+        before=numbers.get("fig10"), summary=lambda cases: ranking(cases, minus, plus))
     collected["fig12"] = intensity(res, "fig12", "fig11", (
         ("paper (intensity)", "", "6,949,943"), ("paper (T dip, Fig. 11)", "", "1,562,581")))
     collected["fig13"] = same_cavity(res, "fig13", [
