@@ -36,7 +36,7 @@ Device families other than the drop filter add their own table, named as the fam
 (:data:`pncdolfinx.geometry.devices.FAMILIES`)::
 
     device = "raising_filter"
-    [raising_filter]                # RaisingFilter: D, cavities, spacing, offset
+    [raising_filter]        # RaisingFilter: D, cavities, spacing, offset, ends, plug_r_over_a
 
     device = "t_splitter"
     [t_splitter]                    # TSplitter: junction, n_right, cavity, gap, port_offset

@@ -542,12 +542,23 @@ class RaisingFilter:
             one above the lower guide).
         spacing: with two cavities, their centre-to-centre distance in rows (the paper's W).
         offset: with two cavities, the lower one's column offset from the upper one's.
+        ends: ``None``: both guides cross the device (a four-port: the wave the cavity does
+            not raise runs on along the upper guide). A whole number k >= 0: the upper guide
+            ends k cells right of its cavity's column and the lower guide starts k cells
+            left of its cavity's column, the crystal closing each dead end (a
+            waveguide-cavity-waveguide filter: the wave the cavity does not raise is
+            reflected).
+        plug_r_over_a: with ``ends``, the radius (in a) of the row of holes, one a cell on
+            the strip's centre line, that takes the strip's place beyond each end and
+            closes the guide.
     """
 
     D: int = 3
     cavities: int = 1
     spacing: int = 4
     offset: int = 0
+    ends: int | None = None
+    plug_r_over_a: float = 0.3
 
     def __post_init__(self):
         _whole_cells("RaisingFilter", "D", self.D, minimum=0)
@@ -557,6 +568,11 @@ class RaisingFilter:
         _check("RaisingFilter", "offset", self.offset, _finite(self.offset)
                and abs(self.offset - round(self.offset)) < 1e-9,
                "must be a whole number of lattice cells")
+        if self.ends is not None:
+            _whole_cells("RaisingFilter", "ends", self.ends, minimum=0)
+        _check("RaisingFilter", "plug_r_over_a", self.plug_r_over_a,
+               _finite(self.plug_r_over_a) and 0 < self.plug_r_over_a < 0.5,
+               "must lie in (0, 0.5): a hole inside its cell")
 
 
 @dataclass(frozen=True)

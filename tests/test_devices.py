@@ -36,15 +36,18 @@ def small(device: str, **kw) -> DeviceConfig:
                 resolution=RES)
     opts = {"drop_filter": None, "raising_filter": RaisingFilter(D=1),
             "raising_filter_2": RaisingFilter(D=1, cavities=2, spacing=2),
+            "raising_filter_ends": RaisingFilter(D=1, ends=1),
             "hetero": Hetero(lattice=RESONANT, cavity=Cavity(N=6, H=1)),
             "t_splitter": TSplitter(junction=5, n_right=3, port_offset=1.5, cavity=True)}[device]
     if device == "t_splitter":
         base.update(ports=Ports(sigma_length=1.0), pml=PML(left=3, right=1, bottom=3, top=3))
     base.update(kw)
-    return DeviceConfig(device=device.removesuffix("_2"), options=opts, **base)
+    return DeviceConfig(device=device.removesuffix("_2").removesuffix("_ends"), options=opts,
+                        **base)
 
 
-CASES = ["drop_filter", "raising_filter", "raising_filter_2", "hetero", "t_splitter"]
+CASES = ["drop_filter", "raising_filter", "raising_filter_2", "raising_filter_ends", "hetero",
+         "t_splitter"]
 
 
 def problem(cfg, pol, cache, layout=None):
@@ -114,6 +117,30 @@ def test_power_balance(case, pol, W, mesh_cache):
     assert b.pml == pytest.approx(b.source, rel=1e-8)  # exact for the discrete solution
     assert b.error < 0.01  # source = outflow through the physical region's boundary
     assert abs(b.radiated) < 0.01 * b.source  # in the gap, power leaves by the guides only
+
+
+def test_a_guide_that_ends_in_the_crystal_reflects_all_of_its_power(mesh_cache):
+    """``ends``: past its end the guide is closed by the row of plug holes, so without its
+    cavity the device sends the incident power (the straight guide's) back: net input, the
+    lower guide's power and the radiation through the crystal all vanish.
+    """
+    from pncdolfinx.geometry.devices import normalization_layout
+    from pncdolfinx.spectrum import power_balance
+
+    cfg = small("raising_filter_ends")
+    om = float(omega_hat_from_W(0.63))
+    inc, port = normalization_layout(cfg)
+    assert inc.name == "straight_waveguide" and port == "out"
+    hp_inc = problem(cfg, "sh", mesh_cache, layout=inc)
+    p_inc = hp_inc.line_flux(hp_inc.solve(om), om, "gamma_out")
+    hp = problem(cfg, "sh", mesh_cache, layout=reference_layout(cfg))
+    u = hp.solve(om)
+    p_net = hp.line_flux(u, om, "gamma_in")
+    p_drop = hp.line_flux(u, om, "gamma_drop")
+    b = power_balance(hp, u, om)
+    assert p_inc > 0
+    assert abs(p_net) < 1e-3 * p_inc and abs(p_drop) < 1e-3 * p_inc
+    assert abs(b.radiated) < 1e-3 * b.source  # no leak round the end through the crystal
 
 
 def test_raising_filter_without_cavities_keeps_the_power_in_its_guide(mesh_cache):
@@ -195,6 +222,13 @@ def test_hetero_incidence_from_the_right_mirrors_the_ports():
     ({"device": "raising_filter", "ports": {"gamma_out_x": 30.0}},
      r"Gamma_in .* must lie left of Gamma_out"),
     ({"device": "raising_filter", "cavity": {"column": 40}}, r"Cavity.column"),
+    ({"device": "raising_filter", "raising_filter": {"ends": 11}},
+     r"RaisingFilter.ends = 11 carries a guide past the crystal's right end"),
+    ({"device": "raising_filter", "raising_filter": {"ends": 1.5}}, r"RaisingFilter.ends"),
+    ({"device": "raising_filter", "raising_filter": {"ends": 0, "plug_r_over_a": 0.45}},
+     r"RaisingFilter.plug_r_over_a = 0.45 is too large for Waveguide.w = 0.7"),
+    ({"device": "raising_filter", "raising_filter": {"plug_r_over_a": 0.5}},
+     r"RaisingFilter.plug_r_over_a"),
     ({"device": "t_splitter", "t_splitter": {"cavity": True, "gap": 9}}, r"TSplitter.gap"),
     ({"device": "t_splitter", "t_splitter": {"junction": 2.5}}, r"TSplitter.junction"),
     ({"device": "t_splitter", "t_splitter": {"port_offset": 9}}, r"TSplitter.port_offset"),
@@ -226,7 +260,8 @@ def test_port_inside_a_pml_is_refused():
 
 
 # ------------------------------------------------------------------ optimization on families
-@pytest.mark.parametrize("case, goal", [("raising_filter", "raise"), ("hetero", "drop"),
+@pytest.mark.parametrize("case, goal", [("raising_filter", "raise"),
+                                        ("raising_filter_ends", "raise"), ("hetero", "drop"),
                                         ("t_splitter", "drop")])
 def test_condensed_equals_glued_solve_on_each_family(case, goal, mesh_cache):
     from pncdolfinx.optimize.condensed import CondensedEvaluator
@@ -234,8 +269,8 @@ def test_condensed_equals_glued_solve_on_each_family(case, goal, mesh_cache):
 
     cfg = small(case, cavity=Cavity(N=6, H=1))
     ev = CondensedEvaluator(cfg, "sh", 0.63, cache=mesh_cache, goal=goal)
-    assert ev.port.name == {"raising_filter": "drop", "hetero": "out",
-                            "t_splitter": "up"}[case]
+    assert ev.port.name == {"raising_filter": "drop", "raising_filter_ends": "drop",
+                            "hetero": "out", "t_splitter": "up"}[case]
     for d in [*random_feasible_designs(6, 2, 5), np.ones((6, 6), dtype=np.int8)]:
         res = ev.evaluate(d)
         E, phi = ev.glued_solve(d)

@@ -44,8 +44,8 @@ class Family:
         options: the dataclass of that table.
         reference_name: name of the reference layout (default ``<name>_reference``).
         norm_port: port of the normalization model whose power is the incident power.
-        incident: ``incident(cfg) -> Layout`` of the normalization model when it is not the
-            reference (``None``: the reference).
+        incident: ``incident(cfg) -> Layout | None`` of the normalization model when it is
+            not the reference (``None``, or a call returning ``None``: the reference).
         description: one line for listings.
     """
 
@@ -97,8 +97,9 @@ def reference_layout(cfg: DeviceConfig) -> layouts.Layout:
 def normalization_layout(cfg: DeviceConfig) -> tuple[layouts.Layout, str]:
     """The model and port whose power normalizes the transmission (the incident power)."""
     fam = family_of(cfg)
-    if fam.incident is not None:
-        return fam.incident(cfg), fam.norm_port
+    incident = fam.incident(cfg) if fam.incident is not None else None
+    if incident is not None:
+        return incident, fam.norm_port
     return reference_layout(cfg), fam.norm_port
 
 
@@ -111,7 +112,7 @@ register(Family("waveguide_supercell",
                 lambda cfg, repair=False: layouts.waveguide_supercell(cfg.lattice, cfg.waveguide),
                 description="one column of the W1 guide, periodic (dispersion)"))
 register(Family("raising_filter", families.raising_filter, table="raising_filter",
-                options=RaisingFilter,
+                options=RaisingFilter, incident=families.raising_filter_incident,
                 description="two parallel W1 guides, one or two cavities between (Fig. 16)"))
 register(Family("hetero", families.hetero, table="hetero", options=Hetero,
                 description="two drop-filter sections with their own lattices in series "

@@ -15,7 +15,7 @@ from dataclasses import replace
 import numpy as np
 
 from pncdolfinx.geometry.design import check_connected
-from pncdolfinx.geometry.inclusions import inclusion_of
+from pncdolfinx.geometry.inclusions import CircularHole, inclusion_of
 from pncdolfinx.geometry.layouts import (
     Block,
     CavityCell,
@@ -34,7 +34,8 @@ from pncdolfinx.geometry.layouts import (
 )
 from pncdolfinx.params import Hetero, RaisingFilter, TSplitter
 
-__all__ = ["hetero", "raising_filter", "t_splitter", "t_splitter_incident"]
+__all__ = ["hetero", "raising_filter", "raising_filter_incident", "t_splitter",
+           "t_splitter_incident"]
 
 
 def _dims(cfg, device: str) -> tuple[float, int, int, tuple[int, int, int, int]]:
@@ -72,6 +73,14 @@ def raising_filter(cfg, *, repair: bool = False) -> Layout:
     Gamma_in are on the upper guide near the left; the ports: ``in``, ``out`` (upper guide,
     right), ``drop`` (lower guide, right: the raised power, the objective) and ``back``
     (lower guide, left, counted towards -x).
+
+    With ``ends = k`` the upper strip stops k cells right of its cavity's column and the
+    lower strip starts k cells left of its cavity's column; beyond each end the strip's
+    place is taken by a row of holes of radius ``plug_r_over_a`` on its centre line, one a
+    cell, which closes the guide (the crystals on both sides keep their rows, so no misfit
+    interface forms: shifting a crystal by ``w`` to meet the other would leave one, and at
+    W = 0.626 that interface guides the wave away). The ports ``out`` and ``back`` then
+    lie in the plugged crystal and are left out.
     """
     opts = cfg.options or RaisingFilter()
     fam = "raising filter"
@@ -84,34 +93,82 @@ def raising_filter(cfg, *, repair: bool = False) -> Layout:
     middle = Block(-left, -0.5 * w - n_mid, nx, n_mid, inc)
     y_low = middle.y0 - 0.5 * w  # centre of the lower strip
     lower = Block(-left, y_low - 0.5 * w - n_rows - bottom, nx, n_rows + bottom, inc)
-    strips = (Rect(-left, -0.5 * w, n_cols + right, 0.5 * w),
-              Rect(-left, y_low - 0.5 * w, n_cols + right, y_low + 0.5 * w))
     column = n_cols // 2 if cfg.cavity.column is None else int(cfg.cavity.column)
+    col_low = column + int(opts.offset) if opts.cavities == 2 else column
+    # x where the upper guide stops and the lower one starts (the box's ends: no dead end)
+    x_end, x_start = float(n_cols + right), float(-left)
+    plugs = []
+    if opts.ends is not None:
+        x_end, x_start = float(column + 1 + opts.ends), float(col_low - opts.ends)
+        if not (0 <= column < n_cols and 0 <= col_low < n_cols):
+            raise GeometryError(f"{fam}: Cavity.column = {column} (and the lower cavity's "
+                                f"column {col_low}) must lie in [0, {n_cols - 1}]")
+        if x_end > n_cols or x_start < 0:
+            raise GeometryError(f"{fam}: RaisingFilter.ends = {opts.ends} carries a guide "
+                                f"past the crystal's {'right' if x_end > n_cols else 'left'}"
+                                f" end (columns 0..{n_cols - 1}, cavity at {column}); choose "
+                                f"ends <= {min(n_cols - 1 - column, col_low)}")
+        rp = float(opts.plug_r_over_a)
+        if rp + inc.outer_radius >= 0.5 * w + 0.5:
+            raise GeometryError(f"{fam}: RaisingFilter.plug_r_over_a = {rp} is too large for "
+                                f"Waveguide.w = {w}: the plug holes would meet the holes "
+                                f"beside the strip (need r_plug + {inc.outer_radius:g} < "
+                                f"{0.5 * w + 0.5:g})")
+        nu, nl = round(x_end + left), round(x_start + left)
+        if nu < nx:
+            plugs.append(Block(x_end, -0.5, nx - nu, 1, CircularHole(rp)))
+        if nl > 0:
+            plugs.append(Block(-left, y_low - 0.5, nl, 1, CircularHole(rp)))
+    strips = (Rect(-left, -0.5 * w, x_end, 0.5 * w),
+              Rect(x_start, y_low - 0.5 * w, n_cols + right, y_low + 0.5 * w))
     design = check_connected(cfg.cavity.pixels, repair=repair)
     middle, c1 = _cavity("cavity", middle, column + left, n_mid - 1 - D, design, "Cavity.column")
     cavities = [c1]
     if opts.cavities == 2:
-        middle, c2 = _cavity("cavity_2", middle, column + int(opts.offset) + left, D, design,
+        middle, c2 = _cavity("cavity_2", middle, col_low + left, D, design,
                              "RaisingFilter.offset")
         cavities.append(c2)
     _no_overlap(cavities, strips, fam)
     xs, xi, xo = line_positions(cfg.ports, n_cols, fam)
-    lines = (("source", Segment(xs, -0.5 * w, xs, 0.5 * w)),
+    if opts.ends is not None and not (xi < x_end and xo > x_start):
+        raise GeometryError(f"{fam}: with RaisingFilter.ends = {opts.ends} the upper guide ends "
+                            f"at x = {x_end:g} and the lower one starts at x = {x_start:g}: "
+                            f"Gamma_in (x = {xi:g}) must lie before the first and Gamma_out "
+                            f"(x = {xo:g}) after the second")
+    lines = [("source", Segment(xs, -0.5 * w, xs, 0.5 * w)),
              ("gamma_in", Segment(xi, -0.5 * w, xi, 0.5 * w)),
              ("gamma_out", Segment(xo, -0.5 * w, xo, 0.5 * w)),
              ("gamma_drop", Segment(xo, y_low - 0.5 * w, xo, y_low + 0.5 * w)),
-             ("gamma_back", Segment(xi, y_low - 0.5 * w, xi, y_low + 0.5 * w)))
+             ("gamma_back", Segment(xi, y_low - 0.5 * w, xi, y_low + 0.5 * w))]
     L = cfg.ports.sigma_length
-    monitors = (("sigma_out", Rect(n_cols - L, -0.5 * w, n_cols, 0.5 * w)),
-                ("sigma_drop", Rect(n_cols - L, y_low - 0.5 * w, n_cols, y_low + 0.5 * w)))
-    ports = (*guide_ports(),
+    monitors = [("sigma_out", Rect(n_cols - L, -0.5 * w, n_cols, 0.5 * w)),
+                ("sigma_drop", Rect(n_cols - L, y_low - 0.5 * w, n_cols, y_low + 0.5 * w))]
+    ports = [*guide_ports(),
              Port("drop", "gamma_drop", (1.0, 0.0), region="sigma_drop"),
-             Port("back", "gamma_back", (-1.0, 0.0)))
+             Port("back", "gamma_back", (-1.0, 0.0))]
+    if opts.ends is not None:  # no guide there: out, back and Sigma_out lie in the crystal
+        lines = [ln for ln in lines if ln[0] not in ("gamma_out", "gamma_back")]
+        monitors = monitors[1:]
+        ports = [p for p in ports if p.name not in ("out", "back")]
     interior = Rect(0.0, lower.y0 + bottom, float(n_cols), upper.y0 + n_rows)
     box = Rect(-left, lower.y0, n_cols + right, upper.y0 + upper.ny)
-    return Layout("raising_filter", box, interior, (lower, middle, upper), strips,
-                  cavities=tuple(cavities), monitors=monitors, lines=lines, ports=ports,
-                  objective="drop")
+    return Layout("raising_filter", box, interior, (lower, middle, upper, *plugs), strips,
+                  cavities=tuple(cavities), monitors=tuple(monitors), lines=tuple(lines),
+                  ports=tuple(ports), objective="drop")
+
+
+def raising_filter_incident(cfg) -> Layout | None:
+    """The incident-power model of a raising filter whose guides end (``ends``).
+
+    A straight W1 guide with the same lattice, strip, source, Gamma_in and length; ``None``
+    (the reference, both guides open) when the guides cross the device.
+    """
+    opts = cfg.options or RaisingFilter()
+    if opts.ends is None:
+        return None
+    c = replace(cfg, device="drop_filter", options=None,
+                cavity=replace(cfg.cavity, N=2, H=0, column=None, design=None))
+    return drop_filter(c, with_cavity=False)
 
 
 # ====================================================================== hetero-structure
