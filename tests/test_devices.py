@@ -42,6 +42,7 @@ def small(device: str, **kw) -> DeviceConfig:
     if device == "t_splitter":
         base.update(ports=Ports(sigma_length=1.0), pml=PML(left=3, right=1, bottom=3, top=3))
     base.update(kw)
+    opts = base.pop("options", opts)
     return DeviceConfig(device=device.removesuffix("_2").removesuffix("_ends"), options=opts,
                         **base)
 
@@ -141,6 +142,31 @@ def test_a_guide_that_ends_in_the_crystal_reflects_all_of_its_power(mesh_cache):
     assert p_inc > 0
     assert abs(p_net) < 1e-3 * p_inc and abs(p_drop) < 1e-3 * p_inc
     assert abs(b.radiated) < 1e-3 * b.source  # no leak round the end through the crystal
+
+
+def test_closed_guides_raise_all_of_the_power_where_open_ones_raise_a_quarter(mesh_cache):
+    """One standing-wave mode between two guides, at its resonance: an open device sends
+    1/4 of the power into the lower guide's right port (the mode decays into four guide
+    directions alike), a closed one (``ends``: each guide stops past the cavity) all of it
+    (two channels, equal by the device's inversion symmetry about the cavity). The two
+    differ fourfold; the small device's coarse mesh and short PMLs leave a few percent.
+    """
+    from pncdolfinx.solvers.modes import complex_modes
+    from pncdolfinx.spectrum import DeviceModel
+
+    raised = {}
+    for ends in (None, 1):
+        cfg = small("raising_filter", cavity=Cavity(N=2, H=1, design=np.ones((2, 2))),
+                    options=RaisingFilter(D=1, ends=ends),
+                    pml=PML(left=8, right=8, bottom=1, top=1))
+        model = DeviceModel(cfg, "sh", cache=mesh_cache)
+        mode = max(complex_modes(model.device, 0.597, nev=4), key=lambda m: m.fraction)
+        assert mode.fraction > 0.2 and 0.59 < mode.W.real < 0.60  # the solid cell's mode
+        got = model.evaluate(mode.W.real)
+        raised[ends] = got["phi_out"] / got["phi_out_ref"]
+        model.free()
+    assert raised[None] == pytest.approx(0.25, abs=0.03), raised
+    assert raised[1] == pytest.approx(1.0, abs=0.05), raised
 
 
 def test_raising_filter_without_cavities_keeps_the_power_in_its_guide(mesh_cache):

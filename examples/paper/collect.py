@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import re
 import shutil
 from pathlib import Path
@@ -452,43 +453,61 @@ def _peak(spec: dict) -> dict | None:
             "Q_eigen": _mode_q(spec, pk)}
 
 
-def raising(res: Path) -> tuple[dict, str] | None:
-    """Fig. 16: raising filters with the Fig. 3b cavity, one cavity at D = a..4a, two at D = 2a.
+def _raising_numbers(spec: dict) -> dict:
+    """Highest peak, where the power goes at the sample nearest it, the other peaks."""
+    pk = _peak(spec)
+    split = None
+    if pk:
+        p = min(spec["points"], key=lambda p: abs(p["W"] - pk["W0"]))
+        ref = p["P_in_ref"]
+        split = {"reflected": 1 - p["P_in"] / ref, "drop": p["P_drop"] / ref, "W": p["W"]}
+        split.update({k: p[f"P_{port}"] / ref for k, port in (("through", "out"),
+                                                              ("back", "back"))
+                      if f"P_{port}" in p})
+    others = [r for r in spec.get("resonances", []) if r["kind"] == "peak"
+              and pk and r["W0"] != pk["W0"]]
+    return {"peak": pk, "T_max": float(np.max(spec["T"])), "dofs": spec.get("dofs"),
+            "split": split, "other_peaks": others}
+
+
+def _percent(x: float) -> str:
+    return f"{round(100 * x, 1) + 0.0:.1f}"  # (+ 0.0: no "-0.0" for a reflection of -1e-5)
+
+
+def raising(res: Path, cases: list[tuple[str, str, str]], *, before: dict | None = None,
+            pictures: tuple[str, ...] | None = None, fields: tuple[str, ...] = (),
+            summary=None) -> tuple[dict, str] | None:
+    """Fig. 16: raising filters with the Fig. 3b cavity; ``cases`` are (label, folder, paper).
 
     The raised power is the lower guide's right port over the incident power; each row is
     the spectrum's highest peak (none: no raising filter) and the largest T in the window.
+    Where the guides end (``RaisingFilter.ends``) there is no through or back port: "-".
+    A case without its results keeps its numbers from ``before`` (the previous
+    numbers.json). ``pictures``: the folders whose spectrum is shown (``None``: all);
+    ``fields``: those whose field at the peak is shown too; ``summary(numbers)``: an
+    optional line (or ``None``) under the table.
     """
-    cases = [("one cavity, D = a", "fig16a_d1", "no filter"),
-             ("one cavity, D = 2a", "fig16a_d2", ""),
-             ("one cavity, D = 3a", "fig16a_d3", "peak 0.6262981, Q 60,655, raising 93.9%"),
-             ("one cavity, D = 4a", "fig16a_d4", "peak 0.6262959"),
-             ("two cavities, D = 2a, W = 4a", "fig16b", "peak 0.6263067, Q 5,301, raising 81.6%")]
-    rows, numbers = [], {}
+    rows, numbers, fresh = [], {}, False
     for label, folder, paper in cases:
         path = res / folder / "spectrum.json"
-        if not path.exists():
+        if path.exists():
+            numbers[label] = _raising_numbers(json.loads(path.read_text()))
+            fresh = True
+        elif (before or {}).get(label):
+            numbers[label] = before[label]
+        else:
             rows.append(f"| {label} | {paper} | not run | | | | | | |")
             continue
-        spec = json.loads(path.read_text())
-        pk = _peak(spec)
-        t_max = float(np.max(spec["T"]))
-        split = None
-        if pk:  # where the power goes at the sample nearest the peak
-            p = min(spec["points"], key=lambda p: abs(p["W"] - pk["W0"]))
-            ref = p["P_in_ref"]
-            split = {"reflected": 1 - p["P_in"] / ref, "through": p["P_out"] / ref,
-                     "drop": p["P_drop"] / ref, "back": p["P_back"] / ref, "W": p["W"]}
-        others = [r for r in spec.get("resonances", []) if r["kind"] == "peak"
-                  and pk and r["W0"] != pk["W0"]]
-        numbers[label] = {"peak": pk, "T_max": t_max, "dofs": spec.get("dofs"),
-                          "split": split, "other_peaks": others}
+        n = numbers[label]
+        pk, split = n["peak"], n["split"]
         rows.append(f"| {label} | {paper} | "
                     + (f"{pk['W0']:.7f} | {100 * pk['efficiency']:.1f}% | {pk['Q']:,.0f} | "
                        f"{_fmt(pk['Q_eigen'], ',.0f')} | " + " / ".join(
-                           f"{100 * split[k]:.1f}" for k in ("reflected", "through", "back"))
+                           _percent(split[k]) if k in split else "-"
+                           for k in ("reflected", "through", "back"))
                        + " |" if pk else "no peak | | | | |")
-                    + f" {t_max:.3g} |")
-    if not numbers:
+                    + f" {n['T_max']:.3g} |")
+    if not fresh:
         return None
     table = ("| case | paper | peak W0 | raised (P_drop / P_incident) | Q (FWHM) | Q (eigen) "
              "| at the peak: reflected / through / back (%) | largest T in the window |\n"
@@ -498,11 +517,33 @@ def raising(res: Path) -> tuple[dict, str] | None:
             table += (f"\n\n{label}: also " + "; ".join(
                 f"a peak at {r['W0']:.7f} (raised {100 * r['efficiency']:.1f}%, Q "
                 f"{r['Q']:,.0f})" for r in n["other_peaks"]) + ".")
+    line = summary(numbers) if summary else None
+    if line:
+        table += "\n\n" + line
     for label, folder, _ in cases:
-        pic = _png(res / folder / "spectrum.png", f"{folder}-spectrum.png")
+        shown = pictures is None or folder in pictures
+        pic = _png(res / folder / "spectrum.png", f"{folder}-spectrum.png") if shown else None
         if pic:
             table += f"\n\n![{label}: spectrum]({pic})"
+        pic = _png(res / folder / "field.png", f"{folder}-field.png") if folder in fields else None
+        if pic:
+            table += f"\n\n![{label}: field at the peak]({pic})"
     return numbers, table
+
+
+def cmt_line(res: Path) -> str | None:
+    """The coupled-mode check of the closed guides (``fig16c_cmt.py``), as one line."""
+    path = res / "fig16c_cmt" / "cmt.json"
+    if not path.exists():
+        return None
+    c = json.loads(path.read_text())
+    cells = "; ".join(f"ends = {r['ends']}: {r['Q']:,.0f} against {r['Q_cmt']:,.0f}"
+                      + ("" if r["fitted"] else " (not fitted)") for r in c["rows"])
+    return (f"Coupled-mode theory, Q_k = Q_open / (1 + cos(theta_0 + 2 k_B a k)) with Q_open "
+            f"= {c['Q_open']:,.0f} (open guides, D = 2a), k_B a = {c['kB_a']:.4f} from the "
+            f"guide's supercell dispersion and one fitted phase theta_0 = "
+            f"{math.degrees(c['theta0']):.1f} deg: measured Q (eigen) against predicted, "
+            f"{cells}.")
 
 
 def hetero(res: Path) -> tuple[dict, str] | None:
@@ -717,7 +758,24 @@ def main(argv=None) -> int:
         ("H = 2a (Fig. 11)", "fig11", "0.5976896 (target)"), ("H = 3a", "fig13_h3", "")],
         source="fig11", before=numbers.get("fig13"))
     collected["fig15"] = hetero(res)
-    collected["fig16"] = raising(res)
+    collected["fig16"] = raising(res, [
+        ("one cavity, D = a", "fig16a_d1", "no filter"),
+        ("one cavity, D = 2a", "fig16a_d2", ""),
+        ("one cavity, D = 3a", "fig16a_d3", "peak 0.6262981, Q 60,655, raising 93.9%"),
+        ("one cavity, D = 4a", "fig16a_d4", "peak 0.6262959"),
+        ("two cavities, D = 2a, W = 4a", "fig16b", "peak 0.6263067, Q 5,301, raising 81.6%")],
+        before=numbers.get("fig16"))
+    collected["fig16c"] = raising(res, [  # the guides end `ends` cells past the cavity
+        ("one cavity, D = a, ends = 0", "fig16c_d1_ends0", "no filter"),
+        *[(f"one cavity, D = 2a, ends = {k}", f"fig16c_d2_ends{k}", "") for k in range(4)],
+        ("one cavity, D = 3a, ends = 0", "fig16c_d3_ends0",
+         "peak 0.6262981, Q 60,655, raising 93.9%"),
+        ("one cavity, D = 4a, ends = 0", "fig16c_d4_ends0", "peak 0.6262959"),
+        ("two cavities, D = 2a, W = 4a, ends = 0", "fig16d_two_ends0",
+         "peak 0.6263067, Q 5,301, raising 81.6%")],
+        before=numbers.get("fig16c"), summary=lambda _: cmt_line(res),
+        pictures=("fig16c_d2_ends0", "fig16c_d2_ends2", "fig16d_two_ends0"),
+        fields=("fig16c_d2_ends0", "fig16d_two_ends0"))
     collected["fig17"] = splitter(res)
     for fig, got in collected.items():
         if got is None:
