@@ -175,6 +175,34 @@ def test_collect_rebuilds_a_study_table_from_numbers_alone(tmp_path):
     assert collect.study(tmp_path, cases) is None  # nothing to report: the table stays
 
 
+def test_collect_keeps_the_raising_cases_it_has_no_results_for(tmp_path):
+    """Fig. 16: a run of one case rebuilds its row; the others keep their numbers and rows."""
+    import re
+
+    collect = _collect()
+    before = json.loads(NUMBERS.read_text())["fig16"]
+    cases = [(label, f"absent{i}", "") for i, label in enumerate(before)]
+    assert collect.raising(tmp_path, cases, before=before) is None  # nothing new: kept
+    (tmp_path / "absent0").mkdir()  # a closed device's run: no through or back port
+    point = {"W": 0.626, "P_in": 0.5, "P_in_ref": 1.0, "P_drop": 0.25}
+    (tmp_path / "absent0" / "spectrum.json").write_text(json.dumps({
+        "T": [0.0, 0.25], "points": [point], "modes": [], "dofs": 7,
+        "resonances": [{"kind": "peak", "W0": 0.626, "Q": 1e3, "efficiency": 0.25}]}))
+    numbers, table = collect.raising(tmp_path, cases, before=before)
+    first = cases[0][0]
+    assert numbers[first]["split"] == {"reflected": 0.5, "drop": 0.25, "W": 0.626}
+    assert f"| {first} |  | 0.6260000 | 25.0% | 1,000 | n/a | 50.0 / - / - | 0.25 |" in table
+    doc = (ROOT / "docs" / "reproduction.md").read_text()
+    kept = re.search(r"<!-- collect:fig16 -->\n(.*?)\n<!-- /collect -->", doc, re.S).group(1)
+
+    def row(text, label):  # a table row's numbers, after its label and the paper's words
+        return next(r for r in text.splitlines() if r.startswith(f"| {label} |")).split(" | ")[2:]
+
+    for label in list(before)[1:]:
+        assert numbers[label] == before[label]
+        assert row(table, label) == row(kept, label), label
+
+
 def test_collect_fills_an_empty_block_without_touching_the_next():
     """A new figure's block with nothing in it yet: only it is written, the next one kept."""
     collect = _collect()

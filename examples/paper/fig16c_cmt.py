@@ -18,7 +18,7 @@ writes the predicted and the measured Q of every run.
 
     .venv/bin/python examples/paper/fig16c_cmt.py -o results/paper/fig16c_cmt
 
-(about a minute on one rank, after the ``pnc spectrum`` runs of ``fig16a_d2`` and
+(about a minute on one rank or two, after the ``pnc spectrum`` runs of ``fig16a_d2`` and
 ``fig16c_d2_ends{0,1,2,3}``).
 """
 
@@ -98,6 +98,10 @@ def main(argv=None) -> int:
                      "efficiency": m["efficiency"], "fitted": bool(k >= 1)})
     out = {"Q_open": open_["Q"], "W0_open": open_["W0"], "kB_a": kb,
            "theta0": theta0, "rows": rows}
+    from mpi4py import MPI
+
+    if MPI.COMM_WORLD.rank != 0:  # (the dispersion runs on every rank; one writes)
+        return 0
     folder = Path(args.output)
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "cmt.json").write_text(json.dumps(out, indent=1) + "\n")
