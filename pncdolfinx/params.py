@@ -545,7 +545,7 @@ class RaisingFilter:
         ends: ``None``: both guides cross the device (a four-port: the wave the cavity does
             not raise runs on along the upper guide). A whole number k >= 0: the upper guide
             ends k cells right of its cavity's column and the lower guide starts k cells
-            left of its cavity's column, the crystal closing each dead end (a
+            left of its cavity's column, a row of plug holes closing each dead end (a
             waveguide-cavity-waveguide filter: the wave the cavity does not raise is
             reflected).
         plug_r_over_a: with ``ends``, the radius (in a) of the row of holes, one a cell on
