@@ -182,12 +182,31 @@ def save_field(u, layout, folder: str | Path, stem: str, *, comm, title: str = "
         name = f"{stem}.xdmf" if i == 0 else f"{stem}_{i}.xdmf"
         with dolfinx.io.XDMFFile(piece.function_space.mesh.comm, str(folder / name), "w") as f:
             f.write_mesh(piece.function_space.mesh)
-            f.write_function(piece)
+            f.write_function(_on_geometry_degree(piece))
     from pncdolfinx.viz import render_field_pyvista
 
     # serial: the FE field itself, every piece, cropped to the device without its absorbers
     render_field_pyvista(pieces, folder / f"{stem}_fe.png", box=layout.interior.as_tuple())
     return folder / f"{stem}.png"
+
+
+def _on_geometry_degree(u):
+    """``u`` itself, or its interpolant in the Lagrange space of its mesh's geometry degree.
+
+    XDMF stores a field at the mesh's nodes only: a P3 (or P1) field on a quadratic mesh is
+    written as its P2 interpolant (the NPZ grid and the pictures sample ``u`` itself).
+    """
+    import dolfinx.fem
+
+    mesh = u.function_space.mesh
+    degree = mesh.geometry.cmaps[0].degree
+    element = u.function_space.ufl_element()
+    if element.embedded_superdegree == degree:
+        return u
+    V = dolfinx.fem.functionspace(mesh, ("Lagrange", degree, element.reference_value_shape))
+    w = dolfinx.fem.Function(V, name=u.name)
+    w.interpolate(u)
+    return w
 
 
 def _sample_pieces(pieces, rect, n: int) -> dict:

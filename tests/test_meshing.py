@@ -210,3 +210,26 @@ def test_same_areas_on_two_ranks(mesh_cache, tmp_path):
     for name, a in serial["lengths"].items():
         assert parallel["lengths"][name] == pytest.approx(a, rel=1e-12, abs=1e-14), name
     json.dumps(parallel)
+
+
+def test_a_field_of_another_degree_than_its_mesh_is_saved(mesh_cache, tmp_path):
+    """`pnc spectrum` with `degree = 3` on the quadratic mesh wrote its field with XDMF,
+    which takes only the mesh's own degree: the field is written as its P2 interpolant
+    (exact at its nodes), the NPZ grid and the pictures from u itself.
+    """
+    import dolfinx.fem
+    from mpi4py import MPI
+
+    from pncdolfinx.resonance import _on_geometry_degree, save_field
+
+    dm = create_mesh(layouts.unit_cell(Lattice()), Resolution(h_bulk=0.25, degree=3),
+                     cache=mesh_cache)
+    V = dolfinx.fem.functionspace(dm.mesh, ("Lagrange", 3))
+    u = dolfinx.fem.Function(V, name="u")
+    u.interpolate(lambda x: 1 + x[0] - 2 * x[1] + 1j * x[1])  # exact on curved cells too
+    w = _on_geometry_degree(u)
+    assert w.function_space.ufl_element().embedded_superdegree == 2
+    xg = w.function_space.tabulate_dof_coordinates()
+    assert np.allclose(w.x.array, 1 + xg[:, 0] - 2 * xg[:, 1] + 1j * xg[:, 1], atol=1e-12)
+    save_field(u, dm.layout, tmp_path, "field", comm=MPI.COMM_WORLD)
+    assert (tmp_path / "field.xdmf").exists() and (tmp_path / "field.npz").exists()
