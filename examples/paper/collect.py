@@ -768,6 +768,8 @@ def main(argv=None) -> int:
     collected["fig16c"] = raising(res, [  # the guides end `ends` cells past the cavity
         ("one cavity, D = a, ends = 0", "fig16c_d1_ends0", "no filter"),
         *[(f"one cavity, D = 2a, ends = {k}", f"fig16c_d2_ends{k}", "") for k in range(4)],
+        ("one cavity, D = 2a, ends = 1, P3", "fig16c_d2_ends1_p3", ""),
+        ("one cavity, D = 2a, open guides, P3", "fig16a_d2_p3", ""),
         ("one cavity, D = 3a, ends = 0", "fig16c_d3_ends0",
          "peak 0.6262981, Q 60,655, raising 93.9%"),
         ("one cavity, D = 4a, ends = 0", "fig16c_d4_ends0", "peak 0.6262959"),
