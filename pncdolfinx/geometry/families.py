@@ -52,6 +52,17 @@ def _cavity(name: str, block: Block, i: int, j: int, design, param: str):
     return block.without(i, j), CavityCell(name, cell.x0, cell.y0, design)
 
 
+def _straight_guide(cfg, **changes) -> Layout:
+    """A straight W1 guide with ``cfg``'s lattice, strip and lines (``changes`` replaced).
+
+    The incident-power model of a device whose own reference does not carry the incident
+    wave through (a T-splitter, a raising filter with closed guides).
+    """
+    c = replace(cfg, device="drop_filter", options=None,
+                cavity=replace(cfg.cavity, N=2, H=0, column=None, design=None), **changes)
+    return drop_filter(c, with_cavity=False)
+
+
 def _no_overlap(cavities, strips, family: str) -> None:
     for c in cavities:
         for s in strips:
@@ -164,11 +175,7 @@ def raising_filter_incident(cfg) -> Layout | None:
     (the reference, both guides open) when the guides cross the device.
     """
     opts = cfg.options or RaisingFilter()
-    if opts.ends is None:
-        return None
-    c = replace(cfg, device="drop_filter", options=None,
-                cavity=replace(cfg.cavity, N=2, H=0, column=None, design=None))
-    return drop_filter(c, with_cavity=False)
+    return None if opts.ends is None else _straight_guide(cfg)
 
 
 # ====================================================================== hetero-structure
@@ -304,8 +311,5 @@ def t_splitter_incident(cfg) -> Layout:
     ports = replace(cfg.ports, gamma_out_x=min(cfg.ports.gamma_out_x, n_cols - 1
                                                - cfg.ports.gamma_in_x),
                     sigma_length=min(cfg.ports.sigma_length, 1.0))
-    c = replace(cfg, device="drop_filter", options=None,
-                waveguide=replace(cfg.waveguide, n_cols=n_cols),
-                cavity=replace(cfg.cavity, N=2, H=0, column=None, design=None),
-                pml=replace(cfg.pml, right=left), ports=ports)
-    return drop_filter(c, with_cavity=False)
+    return _straight_guide(cfg, waveguide=replace(cfg.waveguide, n_cols=n_cols),
+                           pml=replace(cfg.pml, right=left), ports=ports)
