@@ -32,25 +32,24 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # collect.py, beside this script
 CONFIG = ROOT / "examples" / "paper" / "fig16c_d2_ends0.toml"
 
 
 def _peak_mode(folder: Path) -> dict:
-    """W0 and Q (eigen) of the highest raising peak of a saved spectrum."""
+    """W0, Q (eigen) and raised power of the highest raising peak of a saved spectrum."""
+    from collect import _peak  # the peak and its cavity mode, as the tables read them
+
     path = folder / "spectrum.json"
     if not path.exists():
         raise SystemExit(f"{path}: no spectrum; run its `pnc spectrum` command first (see "
                          "docs/reproduction.md, Fig. 16)")
-    spec = json.loads(path.read_text())
-    peaks = [r for r in spec["resonances"] if r["kind"] == "peak"]
-    if not peaks:
+    pk = _peak(json.loads(path.read_text()))
+    if pk is None:
         raise SystemExit(f"{path}: no raising peak in the window")
-    pk = max(peaks, key=lambda r: r["efficiency"])
-    modes = [m for m in spec.get("modes", []) if m.get("Q")]
-    near = min(modes, key=lambda m: abs(m["W0"] - pk["W0"]), default=None)
-    if near is None or abs(near["W0"] - pk["W0"]) > pk["fwhm"]:
+    if pk["Q_eigen"] is None:
         raise SystemExit(f"{path}: no cavity mode within the peak's width")
-    return {"W0": near["W0"], "Q": near["Q"], "efficiency": pk["efficiency"]}
+    return {"W0": pk["W0"], "Q": pk["Q_eigen"], "efficiency": pk["efficiency"]}
 
 
 def bloch_wavenumber(W: float, cache: str | None) -> float:
