@@ -185,10 +185,20 @@ def cmd_spectrum(args) -> int:
         if not p["resolved"]:
             _say(comm, f"  UNRESOLVED: a pole at W0 = {p['W0']:.7f} (Q = {p['Q']:.4g}) has "
                        f"{p['samples_in_fwhm']} samples in its FWHM")
-    _say(comm, f"  {len(spec.W)} frequencies, {spec.dofs} dofs, "
-               f"{spec.seconds_per_frequency:.1f} s each; wrote {out}/spectrum.json, "
-               f"spectrum.png in {time.perf_counter() - t0:.1f} s")
+    _say(comm, f"  {len(spec.W)} frequencies, {spec.dofs} dofs, {_solve_times(spec)}; "
+               f"wrote {out}/spectrum.json, spectrum.png in {time.perf_counter() - t0:.1f} s")
     return 0
+
+
+def _solve_times(spec) -> str:
+    """The sweep's cost per frequency, of the frequencies this run solved itself."""
+    solved = len(spec.W) - spec.resumed
+    if not spec.resumed:
+        return f"{spec.seconds_per_frequency:.1f} s each"
+    if not solved:
+        return f"all {spec.resumed} resumed from points.jsonl, none solved in this run"
+    return (f"{spec.resumed} resumed from points.jsonl, {solved} solved in "
+            f"{spec.seconds_per_frequency:.1f} s each")
 
 
 def cmd_mode(args) -> int:

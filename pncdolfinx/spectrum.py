@@ -322,13 +322,14 @@ class Spectrum:
     points: list[dict]
     resonances: list[Resonance] = field(default_factory=list)
     dofs: int = 0
-    seconds_per_frequency: float = 0.0
+    seconds_per_frequency: float = 0.0  # of the frequencies this run solved (0: none)
     intensity: np.ndarray | None = None
     q_estimates: list[dict] = field(default_factory=list)
     R: np.ndarray | None = None
     poles: list[dict] = field(default_factory=list)
     modes: list[dict] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    resumed: int = 0  # frequencies taken from an earlier run's points.jsonl, not solved
 
     def to_dict(self) -> dict:
         """JSON-ready dict (the layout of ``spectrum.json``)."""
@@ -339,6 +340,7 @@ class Spectrum:
                                      else None),
                 "q_estimates": self.q_estimates,
                 "seconds_per_frequency": self.seconds_per_frequency,
+                "resumed": self.resumed,
                 "R": self.R.tolist() if self.R is not None else None,
                 "poles": self.poles,
                 "modes": self.modes,
@@ -825,6 +827,7 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
             kept.append(p)
             solved.append(p["W"])
     points = kept
+    resumed = len(points)
     if points and progress:
         progress(f"resuming: {len(points)} frequencies already solved")
     timings: list[float] = []
@@ -961,6 +964,7 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
         refine()
     seconds = float(np.mean(timings)) if timings else 0.0
     spec = _assemble(points, sweep.polarization, sweep, model.dofs, seconds)
+    spec.resumed = resumed
     poles = _poles(points, sweep)
     spec.poles = [p.to_dict(sweep.min_fwhm_samples) for p in poles]
     _pole_estimates(spec, poles)

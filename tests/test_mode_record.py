@@ -124,6 +124,12 @@ def test_a_resumed_sweep_redoes_no_solve(tmp_path, mesh_cache):
     assert np.array_equal(a.W, b.W) and np.array_equal(a.T, b.T)
     assert json.dumps(a.modes) == json.dumps(b.modes)  # (as text: a NaN strength)
     assert json.dumps(a.poles) == json.dumps(b.poles)
+    # and it says so, instead of "0.0 s each" for the model
+    from pncdolfinx.cli import _solve_times
+
+    assert (a.resumed, b.resumed) == (0, len(b.W)) and b.to_dict()["resumed"] == len(b.W)
+    assert _solve_times(a).endswith(" s each") and float(_solve_times(a).split()[0]) > 0
+    assert _solve_times(b) == f"all {len(b.W)} resumed from points.jsonl, none solved in this run"
 
 
 def test_a_window_a_last_digit_away_reuses_the_solved_points(tmp_path, mesh_cache):
