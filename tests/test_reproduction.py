@@ -259,3 +259,29 @@ def test_collect_ranks_two_targets_by_their_runs_q():
     fig10 = json.loads(NUMBERS.read_text())["fig10"]
     doc = (ROOT / "docs" / "reproduction.md").read_text()
     assert collect.ranking(fig10, "W = 0.5190573 (-1%)", "W = 0.5295448 (+1%)") in doc
+
+
+def test_collect_counts_the_pixels_a_design_differs_in_up_to_its_symmetry(tmp_path, monkeypatch):
+    """Fig. 4's line: a design turned or mirrored is the same cavity; each flip counts once."""
+    import numpy as np
+
+    collect = _collect()
+    monkeypatch.setattr(collect, "ROOT", tmp_path)
+    (tmp_path / "docs").mkdir()
+    rng = np.random.default_rng(1)
+    ref = rng.integers(0, 2, (6, 6))
+
+    def case(name, d):
+        np.savetxt(tmp_path / "docs" / f"{name}.txt", d, fmt="%d")
+        return {"design": f"{name}.txt"}
+
+    flipped = np.rot90(ref, 1)[:, ::-1].copy()  # the same cavity, placed otherwise
+    other = ref.copy()
+    other[2, 3] ^= 1
+    other[0, 0] ^= 1
+    line = collect.pixels_differing({"ref": case("ref", ref), "same": case("same", flipped),
+                                     "two": case("two", other)}, "ref")
+    assert "same: 0 of 36 pixels (0.0%)" in line
+    assert "two: 2 of 36 pixels (5.6%)" in line
+    assert f"solid {100 * ref.mean():.1f}%" in line
+    assert collect.pixels_differing({"two": case("two", other)}, "ref") is None

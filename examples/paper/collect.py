@@ -701,6 +701,35 @@ def model_sizes(res: Path) -> tuple[dict, str] | None:
     return modes, table
 
 
+def pixels_differing(numbers: dict, reference: str) -> str | None:
+    """Fig. 4 re-optimized: how far each case's design lies from ``reference``'s.
+
+    ``numbers``: a study's cases; ``reference``: the label of the case the others are
+    compared with. The designs are the committed 0/1 files (60 x 60, a 30 x 30 design as
+    2 x 2 blocks); a design that is the reference's turned or mirrored is the same cavity
+    (the cell is square-symmetric, but a design need not be placed the same way).
+    """
+    def design(entry):
+        path = ROOT / "docs" / entry["design"]
+        return np.loadtxt(path, dtype=int, ndmin=2) if path.exists() else None
+
+    ref = design(numbers[reference]) if reference in numbers else None
+    if ref is None:
+        return None
+    parts = []
+    for label, entry in numbers.items():
+        d = design(entry)
+        if label == reference or d is None or d.shape != ref.shape:
+            continue
+        turns = [np.rot90(m, k) for m in (d, d[::-1]) for k in range(4)]
+        n = min(int((t != ref).sum()) for t in turns)
+        parts.append(f"{label}: {n} of {ref.size} pixels ({100 * n / ref.size:.1f}%)")
+    if not parts:
+        return None
+    return (f"Pixels in which each design differs from the {reference} one (solid "
+            f"{100 * ref.mean():.1f}% of the cell there): " + "; ".join(parts) + ".")
+
+
 def _replace(doc: str, fig: str, table: str) -> str:
     # the block's body never runs into another block (an empty one must not swallow the next)
     pat = re.compile(rf"(<!-- collect:{re.escape(fig)} -->)\n(?:(?!<!-- collect:).)*?"
@@ -739,6 +768,22 @@ def main(argv=None) -> int:
          "fig07_h2.toml"),
         ("Sigma_out = 4a", "fig05_sigma_4a", "the Fig. 3b cavity", "fig05_opt_sigma_4a.toml")],
         before=numbers.get("fig05"))
+    sizes = numbers.get("fig04_opt") or {}  # Fig. 3b's run is the 21a x 14.7a case
+    mid = "21a x 14.7a (Fig. 3b)"
+    if mid not in sizes and "fitness" in numbers.get("fig03b", {}):
+        b = numbers["fig03b"]
+        sizes[mid] = {k: b[k] for k in ("generations", "fitness", "evaluations")}
+        sizes[mid]["optimizer"] = b["models"]["optimizer"]
+    small, large = "19a x 12.7a", "23a x 16.7a"  # (a seed's run: its size's config, --seed S)
+    collected["fig04_opt"] = study(res, [
+        (small, "fig04_opt_19x12.7", "same topology, smaller Q", "fig04_opt_19x12.7.toml"),
+        (f"{small}, seed 1", "fig04_opt_19x12.7_s1", "", "fig04_opt_19x12.7.toml"),
+        (mid, "fig03b", "Q 107,528", "fig03b_sh_drop.toml"),
+        ("21a x 14.7a, seed 1", "fig04_opt_21x14.7_s1", "", "fig03b_sh_drop.toml"),
+        (large, "fig04_opt_23x16.7", "same topology, larger Q", "fig04_opt_23x16.7.toml"),
+        (f"{large}, seed 1", "fig04_opt_23x16.7_s1", "", "fig04_opt_23x16.7.toml")],
+        before=sizes, summary=lambda cases: " ".join(filter(None, (
+            pixels_differing(cases, mid), ranking(cases, small, large)))) or None)
     minus, plus = "W = 0.5190573 (-1%)", "W = 0.5295448 (+1%)"  # (a seed's label: + seed)
     collected["fig10"] = study(res, [  # (a seed's run: its target's config and --seed S)
         (minus, "fig10_minus", "a cavity other than 9b's", "fig10_minus.toml"),
