@@ -405,10 +405,10 @@ def study(res: Path, cases: list[tuple[str, str, str, str]],
 
 
 def ranking(numbers: dict, low: str, high: str) -> str | None:
-    """Fig. 10: do the GA runs of one target give larger Q than those of another?
+    """Figs. 10 and 4: do the GA runs of one target (model) give larger Q than another's?
 
     ``numbers``: a study's cases; ``low``, ``high``: the label prefixes of the two targets'
-    runs (every seed of a target). Compares their Q (eigen) on the optimizer's model: the
+    (model sizes') runs (every seed of one). Compares their Q (eigen) on the optimizer's model: the
     means, the pairs (one run of each target) won by the higher target, and the exact
     one-sided Mann-Whitney p that the higher target's Q is larger, beside the smallest p
     so many runs could give (all of one target above all of the other). ``None`` when
