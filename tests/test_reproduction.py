@@ -175,6 +175,45 @@ def test_collect_rebuilds_a_study_table_from_numbers_alone(tmp_path):
     assert collect.study(tmp_path, cases) is None  # nothing to report: the table stays
 
 
+def test_collect_reports_a_study_designs_refined_models(tmp_path):
+    """A study case's remeshed model (converge.py --design) joins its entry and a table."""
+    collect = _collect()
+    before = json.loads(NUMBERS.read_text())["fig07"]
+    cases = [("H = 2a", "fig07_h2", "the best Q", "fig07_h2.toml"),
+             ("H = a", "fig07_h1", "a broad drop", "fig07_h1.toml")]
+    dip = {"W0": 0.62612, "efficiency": 0.97, "Q_fwhm": 1.2e5, "Q_eigen": 1.1e5,
+           "flagged": False}
+    remeshed = {"dofs": 449093, "dip": dip, "shift_linewidths": -35.04}
+    (tmp_path / "fig07_h2" / "converge").mkdir(parents=True)
+    (tmp_path / "fig07_h2" / "converge" / "converge.json").write_text(
+        json.dumps({"remeshed": remeshed}))
+    numbers, table = collect.study(tmp_path, cases, before=before)
+    assert numbers["H = 2a"]["refined"] == {"remeshed": remeshed}
+    assert numbers["H = 2a"]["optimizer"] == before["H = 2a"]["optimizer"]  # not solved here
+    assert "refined" not in numbers["H = a"]
+    drop = 100 * (0.97 - before["H = 2a"]["optimizer"]["dip"]["efficiency"])
+    assert (f"| H = 2a | remeshed device, P2 | 449,093 | 0.6261200 | -35.0 | 97.0% | "
+            f"{drop:+.1f} | 120,000 | 110,000 |") in table
+    # solved without the optimizer's model (converge.py --design): the shift from the entry's
+    base = before["H = a"]["optimizer"]["dip"]
+    (tmp_path / "fig07_h1" / "converge").mkdir(parents=True)
+    (tmp_path / "fig07_h1" / "converge" / "converge.json").write_text(
+        json.dumps({"p3": {"dofs": 1, "dip": dict(dip, W0=base["W0"] + 1e-6)}}))
+    numbers, table = collect.study(tmp_path, cases, before=before)
+    width = base["W0"] / (base.get("Q_trusted") or base["Q_fwhm"])
+    assert numbers["H = a"]["refined"]["p3"]["shift_linewidths"] == pytest.approx(1e-6 / width)
+    # a later checkout without that run keeps the refined model from numbers.json
+    again, table2 = collect.study(tmp_path / "elsewhere", cases, before=numbers)
+    assert again == numbers and table2 == table
+    # and ranks on it: a refined model's Q, not the optimizer's
+    runs = {f"{p}, seed {i}": {"optimizer": {"dip": {"Q_eigen": 1.0}},
+                                "refined": {"p3": {"dip": {"Q_eigen": q}}}}
+            for p, qs in (("low", (1, 2)), ("high", (3, 4))) for i, q in enumerate(qs)}
+    line = collect.ranking(runs, "low", "high", "p3")
+    assert line.startswith("Q (eigen, remeshed device, P3) over runs") and "in 4 of the 4" in line
+    assert "in 2 of the 4" in collect.ranking(runs, "low", "high")  # all tie at 1.0
+
+
 def test_collect_keeps_the_raising_cases_it_has_no_results_for(tmp_path):
     """Fig. 16: a run of one case rebuilds its row; the others keep their numbers and rows."""
     import re

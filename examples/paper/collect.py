@@ -350,7 +350,7 @@ def same_cavity(res: Path, fig: str, cases: list[tuple[str, str, str]],
 
 def study(res: Path, cases: list[tuple[str, str, str, str]],
           before: dict | None = None, summary=None) -> tuple[dict, str] | None:
-    """Figs. 5, 7 and 10: one GA run per case, each reported on the optimizer's model.
+    """Figs. 4, 5, 7 and 10: one GA run per case, each reported on the optimizer's model.
 
     ``cases``: (label, result folder under ``res``, the paper's words, the GA's config
     under examples/paper/). Each row: the
@@ -358,23 +358,41 @@ def study(res: Path, cases: list[tuple[str, str, str, str]],
     (``converge.py --models optimizer``) with its Q from the FWHM and the eigenfrequency.
     A case this checkout has no run of keeps its numbers from ``before`` (the figure's
     entry of numbers.json). Each case's entry names its design and config, for the slow
-    test that solves the design again on the optimizer's model. ``summary(numbers)``: a
-    line under the table (``None``: none), as Fig. 10's :func:`ranking`.
+    test that solves the design again on the optimizer's model. The refined models a
+    case's ``converge.json`` holds (``converge.py --models remeshed,p3,h``, with the GA
+    run or with ``--design`` its committed design) go to its entry's ``refined`` and to
+    a second table, each with its shift from the optimizer's model; those this checkout
+    has not solved are kept from ``before``. ``summary(numbers)``: a line under the
+    tables (``None``: none), as Fig. 10's :func:`ranking`.
     """
     rows, numbers, before = [], {}, before or {}
     for label, folder, paper, config in cases:
         run = res / folder
+        conv = run / "converge" / "converge.json"
+        solved = json.loads(conv.read_text()) if conv.exists() else {}
         if (run / "result.json").exists():
             result, gens = _ga_run(run, folder)
-            conv = run / "converge" / "converge.json"
-            model = json.loads(conv.read_text()).get("optimizer", {}) if conv.exists() else {}
             numbers[label] = {"generations": gens, "fitness": result["best_fitness"],
-                              "evaluations": result["evaluations"], "optimizer": model}
+                              "evaluations": result["evaluations"],
+                              "optimizer": solved.get("optimizer", {})}
+            kept = (before.get(label) or {}).get("refined", {})
         elif label in before:  # run elsewhere: its numbers as numbers.json holds them
-            numbers[label] = before[label]
+            numbers[label] = dict(before[label])
+            kept = before[label].get("refined", {})
         else:
             rows.append(f"| {label} | {paper} | not run | | | | | | |")
             continue
+        refined = {**kept, **{m: s for m, s in solved.items() if m != "optimizer"}}
+        base = (numbers[label].get("optimizer") or {}).get("dip")
+        for s in refined.values():  # solved by --design, without the optimizer's model
+            if base and s.get("dip") and "shift_linewidths" not in s:
+                s["shift_linewidths"] = (s["dip"]["W0"] - base["W0"]) * (
+                    base.get("Q_trusted") or base["Q_fwhm"]) / base["W0"]
+        order = list(MODEL_NAMES)
+        if refined:
+            numbers[label]["refined"] = dict(sorted(
+                refined.items(), key=lambda kv: order.index(kv[0]) if kv[0] in order
+                else len(order)))
         numbers[label].update(design=f"figures/paper/{folder}-design.txt", config=config)
         gens, model = numbers[label]["generations"], numbers[label]["optimizer"]
         d = model.get("dip")
@@ -390,6 +408,7 @@ def study(res: Path, cases: list[tuple[str, str, str, str]],
     table = ("| case | paper | generations | best fitness | dip W0 | offset (linewidths) "
              "| drop | Q (FWHM) | Q (eigen) |\n|---|---|---|---|---|---|---|---|---|\n"
              + "\n".join(rows))
+    table += refined_table(numbers)
     line = summary(numbers) if summary else None
     if line:
         table += f"\n\n{line}"
@@ -404,11 +423,46 @@ def study(res: Path, cases: list[tuple[str, str, str, str]],
     return numbers, table
 
 
-def ranking(numbers: dict, low: str, high: str) -> str | None:
+def refined_table(numbers: dict) -> str:
+    """A study's cases on their refined models: each dip beside the optimizer's model's.
+
+    One row per case and refined model in ``numbers[label]["refined"]``: its dip, the
+    shift of W0 from the optimizer's model in linewidths (``shift_linewidths``), the
+    drop, both Q and the change of the drop from the optimizer's model in percentage
+    points. Empty when no case has a refined model.
+    """
+    rows = []
+    for label, n in numbers.items():
+        base = ((n.get("optimizer") or {}).get("dip") or {}).get("efficiency")
+        for name, s in (n.get("refined") or {}).items():
+            d = s.get("dip")
+            model = MODEL_NAMES.get(name, name).split(" (")[0]
+            if not d:
+                rows.append(f"| {label} | {model} | {s['dofs']:,} | no dip | | | | | |")
+                continue
+            change = (f"{round(100 * (d['efficiency'] - base), 1) + 0.0:+.1f}"
+                      if base is not None else "")  # (+ 0.0: no "-0.0")
+            rows.append(
+                f"| {label} | {model} | {s['dofs']:,} | {d['W0']:.7f} | "
+                f"{_fmt(s.get('shift_linewidths'), '+.1f')} | "
+                f"{100 * d['efficiency']:.1f}% | {change} | "
+                f"{d['Q_fwhm']:,.0f}{' (!)' if d.get('flagged') else ''} | "
+                f"{_fmt(d.get('Q_eigen'), ',.0f')} |")
+    if not rows:
+        return ""
+    return ("\n\nThe designs refined (the dip of each model's own sweep; W0 shift from the "
+            "optimizer's model in its linewidths, drop change in percentage points):\n\n"
+            "| case | model | dofs | dip W0 | shift (linewidths) | drop | drop change "
+            "| Q (FWHM) | Q (eigen) |\n|---|---|---|---|---|---|---|---|---|\n"
+            + "\n".join(rows))
+
+
+def ranking(numbers: dict, low: str, high: str, model: str = "optimizer") -> str | None:
     """Figs. 10 and 4: do the GA runs of one target (model) give larger Q than another's?
 
     ``numbers``: a study's cases; ``low``, ``high``: the label prefixes of the two targets'
-    (model sizes') runs (every seed of one). Compares their Q (eigen) on the optimizer's model: the
+    (model sizes') runs (every seed of one). Compares their Q (eigen) on ``model`` (the
+    optimizer's, or a refined model of the cases' ``refined``: ``remeshed``, ``p3``): the
     means, the pairs (one run of each target) won by the higher target, and the exact
     one-sided Mann-Whitney p that the higher target's Q is larger, beside the smallest p
     so many runs could give (all of one target above all of the other). ``None`` when
@@ -419,16 +473,18 @@ def ranking(numbers: dict, low: str, high: str) -> str | None:
     from scipy.stats import mannwhitneyu
 
     def q(prefix):
-        return [n["optimizer"]["dip"]["Q_eigen"] for label, n in numbers.items()
-                if label.startswith(prefix) and (n.get("optimizer") or {}).get("dip")
-                and n["optimizer"]["dip"].get("Q_eigen")]
+        dips = [((n.get("optimizer") if model == "optimizer" else
+                  (n.get("refined") or {}).get(model)) or {}).get("dip")
+                for label, n in numbers.items() if label.startswith(prefix)]
+        return [d["Q_eigen"] for d in dips if d and d.get("Q_eigen")]
 
     lo, hi = q(low), q(high)
     if len(lo) < 2 or len(hi) < 2:
         return None
     test = mannwhitneyu(hi, lo, alternative="greater", method="exact")
     won, p = test.statistic, test.pvalue  # U: the pairs won by ``high`` (a tie counts 1/2)
-    return (f"Q (eigen) over runs: {low}: {len(lo)} runs, mean {np.mean(lo):,.0f} "
+    on = "" if model == "optimizer" else f", {MODEL_NAMES.get(model, model).split(' (')[0]}"
+    return (f"Q (eigen{on}) over runs: {low}: {len(lo)} runs, mean {np.mean(lo):,.0f} "
             f"({min(lo):,.0f}-{max(lo):,.0f}); {high}: {len(hi)} runs, mean "
             f"{np.mean(hi):,.0f} ({min(hi):,.0f}-{max(hi):,.0f}). {high} has the larger Q "
             f"in {won:g} of the {len(lo) * len(hi)} pairs; one-sided Mann-Whitney p = "
@@ -770,10 +826,11 @@ def main(argv=None) -> int:
         before=numbers.get("fig05"))
     sizes = numbers.get("fig04_opt") or {}  # Fig. 3b's run is the 21a x 14.7a case
     mid = "21a x 14.7a (Fig. 3b)"
-    if mid not in sizes and "fitness" in numbers.get("fig03b", {}):
-        b = numbers["fig03b"]
+    b = (collected.get("fig03b") and collected["fig03b"][0]) or numbers.get("fig03b", {})
+    if "fitness" in b:
         sizes[mid] = {k: b[k] for k in ("generations", "fitness", "evaluations")}
         sizes[mid]["optimizer"] = b["models"]["optimizer"]
+        sizes[mid]["refined"] = {m: s for m, s in b["models"].items() if m != "optimizer"}
     small, large = "19a x 12.7a", "23a x 16.7a"  # (a seed's run: its size's config, --seed S)
     collected["fig04_opt"] = study(res, [
         (small, "fig04_opt_19x12.7", "same topology, smaller Q", "fig04_opt_19x12.7.toml"),
@@ -783,7 +840,8 @@ def main(argv=None) -> int:
         (large, "fig04_opt_23x16.7", "same topology, larger Q", "fig04_opt_23x16.7.toml"),
         (f"{large}, seed 1", "fig04_opt_23x16.7_s1", "", "fig04_opt_23x16.7.toml")],
         before=sizes, summary=lambda cases: " ".join(filter(None, (
-            pixels_differing(cases, mid), ranking(cases, small, large)))) or None)
+            pixels_differing(cases, mid), ranking(cases, small, large),
+            ranking(cases, small, large, "p3")))) or None)
     minus, plus = "W = 0.5190573 (-1%)", "W = 0.5295448 (+1%)"  # (a seed's label: + seed)
     collected["fig10"] = study(res, [  # (a seed's run: its target's config and --seed S)
         (minus, "fig10_minus", "a cavity other than 9b's", "fig10_minus.toml"),
