@@ -336,6 +336,67 @@ def test_refined_models_follow_the_optimizers_resonance_not_the_nearest():
     assert _cavity_mode([leaky], W, like) is None
 
 
+def test_refined_models_follow_a_given_mode_without_the_optimizers_model(tmp_path,
+                                                                          monkeypatch):
+    """converge(follow=...): a committed design solved on the remeshed models alone
+    (converge.py --design DESIGN --follow W0,Q) follows its documented mode (Fig. 10 -1%:
+    the nearest of a pair to the target is the other one); the optimizer's model's mode,
+    when converge.json has it, comes first."""
+    import importlib.util
+    import json
+
+    from conftest import ROOT, tiny_optimize_toml
+    from mpi4py import MPI
+
+    import pncdolfinx.spectrum
+    from pncdolfinx.config import ConfigError, config_from_dict
+    from pncdolfinx.optimize import convergence
+
+    seen = []
+
+    class Model:  # no mesh, no solve: only which mode _sweep is asked to follow
+        dofs = 1
+
+        def __init__(self, *a, **k):
+            pass
+
+        def free(self):
+            pass
+
+    def sweep(model, cfg, opt, folder, say, n_points, max_solves, t0, like=None):
+        seen.append(like)
+        return {"dofs": 1, "solves": 0, "seconds": 0.0, "dip": None}
+
+    monkeypatch.setattr(pncdolfinx.spectrum, "DeviceModel", Model)
+    monkeypatch.setattr(convergence, "_sweep", sweep)
+    d = tomllib.loads(tiny_optimize_toml(6, ""))
+    d.pop("optimize")
+    cfg = config_from_dict(d, source="tiny")
+    opt = Optimization(W=0.596, N=6, refine_generations=0)
+    solid = np.ones((6, 6), dtype=np.int8)
+    follow = {"W0": 0.5961, "Q": 2.2e5}
+    convergence.converge(cfg, opt, solid, comm=MPI.COMM_WORLD, outdir=tmp_path / "a",
+                         models=("remeshed",), follow=follow)
+    convergence.converge(cfg, opt, solid, comm=MPI.COMM_WORLD, outdir=tmp_path / "b",
+                         models=("remeshed",))
+    mode = {"W0": 0.5959, "Q": 1e4, "fraction": 0.5}
+    (tmp_path / "c").mkdir()
+    (tmp_path / "c" / "converge.json").write_text(json.dumps({"optimizer": {"mode": mode}}))
+    convergence.converge(cfg, opt, solid, comm=MPI.COMM_WORLD, outdir=tmp_path / "c",
+                         models=("remeshed",), follow=follow)
+    assert seen == [follow, None, mode]
+    # the script's option: W0,Q, or a clear error
+    spec = importlib.util.spec_from_file_location(
+        "converge_script", ROOT / "examples" / "paper" / "converge.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    assert script._follow("0.5190597,226751") == {"W0": 0.5190597, "Q": 226751.0}
+    assert script._follow(None) is None
+    for bad in ("0.519", "0.519,x", "0.519,-3", "1,2,3"):
+        with pytest.raises(ConfigError, match="--follow"):
+            script._follow(bad)
+
+
 def test_a_sweep_resolves_a_mode_sharper_than_the_default_max_q():
     # Fig. 8 H = 3a (Q 8.1e6) and the paper's Fig. 11 (1.6e6): the convergence sweep's
     # max_q follows the sharpest cavity mode in its window, not the default 1e6

@@ -841,7 +841,8 @@ def main(argv=None) -> int:
         (f"{large}, seed 1", "fig04_opt_23x16.7_s1", "", "fig04_opt_23x16.7.toml")],
         before=sizes, summary=lambda cases: " ".join(filter(None, (
             pixels_differing(cases, mid), ranking(cases, small, large),
-            ranking(cases, small, large, "p3")))) or None)
+            ranking(cases, small, large, "p3")  # on the finest model the runs have
+            or ranking(cases, small, large, "remeshed")))) or None)
     minus, plus = "W = 0.5190573 (-1%)", "W = 0.5295448 (+1%)"  # (a seed's label: + seed)
     collected["fig10"] = study(res, [  # (a seed's run: its target's config and --seed S)
         (minus, "fig10_minus", "a cavity other than 9b's", "fig10_minus.toml"),
@@ -853,7 +854,9 @@ def main(argv=None) -> int:
         (f"{plus}, seed 1", "fig10_plus_s1", "", "fig10_plus_s1.toml"),
         (f"{plus}, seed 2", "fig10_plus_s2", "", "fig10_plus.toml"),
         (f"{plus}, seed 3", "fig10_plus_s3", "", "fig10_plus.toml")],
-        before=numbers.get("fig10"), summary=lambda cases: ranking(cases, minus, plus))
+        before=numbers.get("fig10"), summary=lambda cases: " ".join(filter(None, (
+            ranking(cases, minus, plus), ranking(cases, minus, plus, "p3")
+            or ranking(cases, minus, plus, "remeshed")))) or None)
     collected["fig12"] = intensity(res, "fig12", "fig11", (
         ("paper (intensity)", "", "6,949,943"), ("paper (T dip, Fig. 11)", "", "1,562,581")))
     collected["fig13"] = same_cavity(res, "fig13", [

@@ -9,7 +9,10 @@ a spectrum per model and the field at the optimizer's model's dip. Resumable: a 
 already in converge.json is skipped, and each sweep keeps its solved points. With
 ``--probe``, T at each remeshed model's cavity modes that its sweep did not follow (a
 pair's second mode outside the window: bright or dark) goes to
-RESULTS/converge/<model>/probes.json.
+RESULTS/converge/<model>/probes.json. A committed design solved on the refined models
+alone (``--design``, no optimizer's model in converge.json) follows the cavity mode
+nearest the target, unless ``--follow W0,Q`` names its documented mode (numbers.json:
+the case's ``optimizer`` ``mode``): of a near-degenerate pair, the same one.
 
     mpiexec -n 2 .venv/bin/python examples/paper/converge.py CONFIG RESULTS [--models ...]
 
@@ -49,6 +52,11 @@ def main(argv=None) -> int:
     p.add_argument("--design", default=None,
                    help="design file (.npz of a GA run, .npy or 0/1 text; default: "
                         "RESULTS/best_design.npz)")
+    p.add_argument("--follow", metavar="W0,Q", default=None,
+                   help="the cavity mode the refined models follow when converge.json has "
+                        "no optimizer's model (a committed design: its documented mode, "
+                        "numbers.json); default: the optimizer's model's mode, else the "
+                        "cavity mode nearest the target")
     p.add_argument("--max-solves", type=int, default=40)
     p.add_argument("--cache", default=None, help="mesh cache (default: $PNC_MESH_CACHE)")
     p.add_argument("--out-of-core", metavar="FOLDER", default=None,
@@ -69,6 +77,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     comm = MPI.COMM_WORLD
     try:
+        follow = _follow(args.follow)
         cfg = load_config(args.config)
         opt = load_study(args.config, "optimize")
         design = None if args.refresh else load_design(
@@ -117,7 +126,7 @@ def main(argv=None) -> int:
 
     done = converge(cfg, opt, design, comm=comm, outdir=Path(args.results) / "converge",
                     models=models, cache=cache, progress=say, max_solves=args.max_solves,
-                    low_memory=args.low_memory)
+                    low_memory=args.low_memory, follow=follow)
     for name in models if args.probe else ():
         if name == "optimizer":
             continue  # (its sweep follows the pair on the optimizer's model)
@@ -137,6 +146,22 @@ def main(argv=None) -> int:
             print(f"optimizer's model: dip {abs(off):.2f} linewidths from the target"
                   + ("" if abs(off) <= 1 else " (more than one)"))
     return 0
+
+
+def _follow(text: str | None) -> dict | None:
+    """``--follow W0,Q`` as ``{"W0", "Q"}``; a ConfigError naming the problem."""
+    from pncdolfinx.config import ConfigError
+
+    if text is None:
+        return None
+    try:
+        W0, Q = (float(x) for x in text.split(","))
+    except ValueError:
+        raise ConfigError(f"--follow {text!r}: give the mode as W0,Q "
+                          "(for example 0.5190597,226751)") from None
+    if not (W0 > 0 and Q > 0):
+        raise ConfigError(f"--follow {text!r}: W0 and Q must be positive")
+    return {"W0": W0, "Q": Q}
 
 
 if __name__ == "__main__":

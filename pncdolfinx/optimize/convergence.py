@@ -154,7 +154,8 @@ def _shifts(done: dict) -> None:
 
 
 def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progress=None,
-             n_points: int = 11, max_solves: int = 40, low_memory: bool = False) -> dict:
+             n_points: int = 11, max_solves: int = 40, low_memory: bool = False,
+             follow: dict | None = None) -> dict:
     """The optimized design's resonance on each model; ``converge.json`` in ``outdir``.
 
     Args:
@@ -172,6 +173,10 @@ def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progr
         low_memory: solve the remeshed models with one matrix in memory at a time
             (:class:`~pncdolfinx.spectrum.DeviceModel`'s ``low_memory``; the optimizer's
             model is not affected).
+        follow: ``{"W0", "Q"}``: the resonance the refined models follow when
+            ``converge.json`` holds no optimizer's model (a committed design solved
+            elsewhere on it: its documented mode), so that of a near-degenerate pair they
+            report the same mode; without either, the cavity mode nearest the target.
 
     Returns:
         ``{model: summary}`` (rank 0; the other ranks get the same), each with the mode,
@@ -214,7 +219,7 @@ def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progr
             c = refined(with_design(cfg, design), name)
             model = DeviceModel(c, opt.polarization, comm=comm, cache=cache,
                                 low_memory=low_memory)
-            like = done.get("optimizer", {}).get("mode")
+            like = done.get("optimizer", {}).get("mode") or follow
             summary = _sweep(model, c, opt, folder, say, n_points, max_solves, t0, like=like)
             model.free()  # (collective) not beside the next model's: P3 and h do not fit
             del model     # side by side in 24 GB on the in-plane devices
