@@ -786,6 +786,21 @@ def pixels_differing(numbers: dict, reference: str) -> str | None:
             f"{100 * ref.mean():.1f}% of the cell there): " + "; ".join(parts) + ".")
 
 
+def _headline_case(collected: dict, numbers: dict, fig: str, label: str) -> dict:
+    """A headline filter's run (Fig. 3b, 9b) as a study's case: ``{label: entry}``.
+
+    Its GA numbers, its optimizer's model and its refined models (``refined``), from this
+    checkout's run when collected, else from numbers.json; ``{}`` when neither has it.
+    """
+    b = (collected.get(fig) and collected[fig][0]) or numbers.get(fig, {})
+    if "fitness" not in b:
+        return {}
+    entry = {k: b[k] for k in ("generations", "fitness", "evaluations")}
+    entry["optimizer"] = b["models"]["optimizer"]
+    entry["refined"] = {m: s for m, s in b["models"].items() if m != "optimizer"}
+    return {label: entry}
+
+
 def _replace(doc: str, fig: str, table: str) -> str:
     # the block's body never runs into another block (an empty one must not swallow the next)
     pat = re.compile(rf"(<!-- collect:{re.escape(fig)} -->)\n(?:(?!<!-- collect:).)*?"
@@ -826,11 +841,7 @@ def main(argv=None) -> int:
         before=numbers.get("fig05"))
     sizes = numbers.get("fig04_opt") or {}  # Fig. 3b's run is the 21a x 14.7a case
     mid = "21a x 14.7a (Fig. 3b)"
-    b = (collected.get("fig03b") and collected["fig03b"][0]) or numbers.get("fig03b", {})
-    if "fitness" in b:
-        sizes[mid] = {k: b[k] for k in ("generations", "fitness", "evaluations")}
-        sizes[mid]["optimizer"] = b["models"]["optimizer"]
-        sizes[mid]["refined"] = {m: s for m, s in b["models"].items() if m != "optimizer"}
+    sizes.update(_headline_case(collected, numbers, "fig03b", mid))
     small, large = "19a x 12.7a", "23a x 16.7a"  # (a seed's run: its size's config, --seed S)
     collected["fig04_opt"] = study(res, [
         (small, "fig04_opt_19x12.7", "same topology, smaller Q", "fig04_opt_19x12.7.toml"),
@@ -844,6 +855,8 @@ def main(argv=None) -> int:
             ranking(cases, small, large, "p3")  # on the finest model the runs have
             or ranking(cases, small, large, "remeshed")))) or None)
     minus, plus = "W = 0.5190573 (-1%)", "W = 0.5295448 (+1%)"  # (a seed's label: + seed)
+    targets = {**(numbers.get("fig10") or {}),  # Fig. 9b's run is the centre's case
+               **_headline_case(collected, numbers, "fig09b", "W = 0.5243017 (Fig. 9b)")}
     collected["fig10"] = study(res, [  # (a seed's run: its target's config and --seed S)
         (minus, "fig10_minus", "a cavity other than 9b's", "fig10_minus.toml"),
         (f"{minus}, seed 1", "fig10_minus_s1", "", "fig10_minus_s1.toml"),
@@ -854,7 +867,7 @@ def main(argv=None) -> int:
         (f"{plus}, seed 1", "fig10_plus_s1", "", "fig10_plus_s1.toml"),
         (f"{plus}, seed 2", "fig10_plus_s2", "", "fig10_plus.toml"),
         (f"{plus}, seed 3", "fig10_plus_s3", "", "fig10_plus.toml")],
-        before=numbers.get("fig10"), summary=lambda cases: " ".join(filter(None, (
+        before=targets, summary=lambda cases: " ".join(filter(None, (
             ranking(cases, minus, plus), ranking(cases, minus, plus, "p3")
             or ranking(cases, minus, plus, "remeshed")))) or None)
     collected["fig12"] = intensity(res, "fig12", "fig11", (
