@@ -377,8 +377,10 @@ def test_refined_models_follow_a_given_mode_without_the_optimizers_model(tmp_pat
     follow = {"W0": 0.5961, "Q": 2.2e5}
     convergence.converge(cfg, opt, solid, comm=MPI.COMM_WORLD, outdir=tmp_path / "a",
                          models=("remeshed",), follow=follow)
+    said = []
     convergence.converge(cfg, opt, solid, comm=MPI.COMM_WORLD, outdir=tmp_path / "b",
-                         models=("remeshed",))
+                         models=("remeshed",), progress=said.append)
+    assert "--follow" in said[0] and "nearest the target" in said[0]  # not silently
     mode = {"W0": 0.5959, "Q": 1e4, "fraction": 0.5}
     (tmp_path / "c").mkdir()
     (tmp_path / "c" / "converge.json").write_text(json.dumps({"optimizer": {"mode": mode}}))

@@ -220,6 +220,10 @@ def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progr
             model = DeviceModel(c, opt.polarization, comm=comm, cache=cache,
                                 low_memory=low_memory)
             like = done.get("optimizer", {}).get("mode") or follow
+            if like is None:
+                say(f"{name}: no optimizer's model in converge.json and no mode to follow "
+                    "(converge.py --follow W0,Q): it follows the cavity mode nearest the "
+                    "target, of a near-degenerate pair perhaps not the optimizer's")
             summary = _sweep(model, c, opt, folder, say, n_points, max_solves, t0, like=like)
             model.free()  # (collective) not beside the next model's: P3 and h do not fit
             del model     # side by side in 24 GB on the in-plane devices
