@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pncdolfinx.optimize.convergence import _shifts  # (json and numpy only: no solver)
+
 ROOT = Path(__file__).resolve().parents[2]
 DOC = ROOT / "docs" / "reproduction.md"
 FIGS = ROOT / "docs" / "figures" / "paper"
@@ -43,6 +45,18 @@ PAPER = {
 MODEL_NAMES = {"optimizer": "optimizer's model (pixel cavity glued to the exterior)",
                "remeshed": "remeshed device, P2", "p3": "remeshed device, P3",
                "h": "finer mesh, P2 (h/sqrt 2, h/2 in the cavity)"}
+
+
+def _by_model(models: dict) -> dict:
+    """``{model: summary}`` in the order of MODEL_NAMES (others last)."""
+    order = list(MODEL_NAMES)
+    return dict(sorted(models.items(),
+                       key=lambda kv: order.index(kv[0]) if kv[0] in order else len(order)))
+
+
+def _model_label(name: str) -> str:
+    """A model's short name for a table cell: MODEL_NAMES' without its parenthesis."""
+    return MODEL_NAMES.get(name, name).split(" (")[0]
 
 
 def _png(src: Path, name: str) -> str | None:
@@ -134,9 +148,7 @@ def optimized(res: Path, fig: str, before: dict | None = None) -> tuple[dict, st
         return None
     paper = PAPER[fig]
     models = {**kept, **(json.loads(conv.read_text()) if conv.exists() else {})}
-    order = list(MODEL_NAMES)
-    models = dict(sorted(models.items(),
-                         key=lambda kv: order.index(kv[0]) if kv[0] in order else len(order)))
+    models = _by_model(models)
     numbers["models"] = models
     gens = numbers["generations"]
     lines = [f"GA: {' + '.join(map(str, gens))} generations "
@@ -383,16 +395,12 @@ def study(res: Path, cases: list[tuple[str, str, str, str]],
             rows.append(f"| {label} | {paper} | not run | | | | | | |")
             continue
         refined = {**kept, **{m: s for m, s in solved.items() if m != "optimizer"}}
+        # a run by --design has no optimizer's model beside it: its shift from the entry's
         base = (numbers[label].get("optimizer") or {}).get("dip")
-        for s in refined.values():  # solved by --design, without the optimizer's model
-            if base and s.get("dip") and "shift_linewidths" not in s:
-                s["shift_linewidths"] = (s["dip"]["W0"] - base["W0"]) * (
-                    base.get("Q_trusted") or base["Q_fwhm"]) / base["W0"]
-        order = list(MODEL_NAMES)
+        _shifts({"optimizer": {"dip": base} if base else {},  # (a copy: no 0 written there)
+                 **{m: s for m, s in refined.items() if "shift_linewidths" not in s}})
         if refined:
-            numbers[label]["refined"] = dict(sorted(
-                refined.items(), key=lambda kv: order.index(kv[0]) if kv[0] in order
-                else len(order)))
+            numbers[label]["refined"] = _by_model(refined)
         numbers[label].update(design=f"figures/paper/{folder}-design.txt", config=config)
         gens, model = numbers[label]["generations"], numbers[label]["optimizer"]
         d = model.get("dip")
@@ -436,7 +444,7 @@ def refined_table(numbers: dict) -> str:
         base = ((n.get("optimizer") or {}).get("dip") or {}).get("efficiency")
         for name, s in (n.get("refined") or {}).items():
             d = s.get("dip")
-            model = MODEL_NAMES.get(name, name).split(" (")[0]
+            model = _model_label(name)
             if not d:
                 rows.append(f"| {label} | {model} | {s['dofs']:,} | no dip | | | | | |")
                 continue
@@ -483,7 +491,7 @@ def ranking(numbers: dict, low: str, high: str, model: str = "optimizer") -> str
         return None
     test = mannwhitneyu(hi, lo, alternative="greater", method="exact")
     won, p = test.statistic, test.pvalue  # U: the pairs won by ``high`` (a tie counts 1/2)
-    on = "" if model == "optimizer" else f", {MODEL_NAMES.get(model, model).split(' (')[0]}"
+    on = "" if model == "optimizer" else f", {_model_label(model)}"
     return (f"Q (eigen{on}) over runs: {low}: {len(lo)} runs, mean {np.mean(lo):,.0f} "
             f"({min(lo):,.0f}-{max(lo):,.0f}); {high}: {len(hi)} runs, mean "
             f"{np.mean(hi):,.0f} ({min(hi):,.0f}-{max(hi):,.0f}). {high} has the larger Q "
