@@ -178,7 +178,8 @@ def test_collect_rebuilds_a_study_table_from_numbers_alone(tmp_path):
 def test_collect_reports_a_study_designs_refined_models(tmp_path):
     """A study case's remeshed model (converge.py --design) joins its entry and a table."""
     collect = _collect()
-    before = json.loads(NUMBERS.read_text())["fig07"]
+    before = {label: {k: v for k, v in entry.items() if k != "refined"}  # (the committed
+              for label, entry in json.loads(NUMBERS.read_text())["fig07"].items()}  # ones)
     cases = [("H = 2a", "fig07_h2", "the best Q", "fig07_h2.toml"),
              ("H = a", "fig07_h1", "a broad drop", "fig07_h1.toml")]
     dip = {"W0": 0.62612, "efficiency": 0.97, "Q_fwhm": 1.2e5, "Q_eigen": 1.1e5,
