@@ -301,6 +301,30 @@ def test_collect_ranks_two_targets_by_their_runs_q():
     assert collect.ranking(fig10, "W = 0.5190573 (-1%)", "W = 0.5295448 (+1%)") in doc
 
 
+def test_collect_ranks_on_each_refined_model_every_run_has():
+    """A study's ranking lines: the optimizer's model, then the refined models all runs of
+    both targets have, finest first; a model only some runs have is left out."""
+    collect = _collect()
+
+    def run(q, **refined):
+        return {"optimizer": {"dip": {"Q_eigen": q}},
+                "refined": {m: {"dip": {"Q_eigen": v}} for m, v in refined.items()}}
+
+    cases = {"low, seed 0": run(1, remeshed=1.5, h=2.5), "low, seed 1": run(2, remeshed=2.5),
+             "high, seed 0": run(3, remeshed=0.5, h=3.5),
+             "high, seed 1": run(4, remeshed=3.5, h=4.5), "centre": run(9, p3=9)}
+    text = collect.rankings(cases, "low", "high")
+    lines = text.split(" Q (eigen")
+    assert len(lines) == 2 and lines[0].startswith("Q (eigen) over runs")
+    assert lines[1].startswith(", remeshed device, P2) over runs") and "in 2 of the 4" in lines[1]
+    cases["low, seed 1"]["refined"]["h"] = {"dip": {"Q_eigen": 5.0}}  # now every run has h
+    lines = collect.rankings(cases, "low", "high").split(" Q (eigen")
+    assert [line.split(")")[0] for line in lines] == [
+        "Q (eigen", ", finer mesh, P2", ", remeshed device, P2"]
+    assert "in 2 of the 4" in lines[1]  # h: 3.5, 4.5 against 2.5, 5.0
+    assert collect.rankings({"low, seed 0": run(1)}, "low", "high") is None
+
+
 def test_collect_counts_the_pixels_a_design_differs_in_up_to_its_symmetry(tmp_path, monkeypatch):
     """Fig. 4's line: a design turned or mirrored is the same cavity; each flip counts once."""
     import numpy as np

@@ -500,6 +500,21 @@ def ranking(numbers: dict, low: str, high: str, model: str = "optimizer") -> str
             f"{1 / comb(len(lo) + len(hi), len(lo)):.3g}).")
 
 
+def rankings(numbers: dict, low: str, high: str) -> str | None:
+    """A study's ranking lines: the optimizer's model, then each refined model all runs have.
+
+    The refined models come finest first (P3, the finer P2, the remeshed P2). One that only
+    some runs of the two targets were solved on is left out: its line would rank a subset
+    of the runs beside the whole set.
+    """
+    runs = [n for label, n in numbers.items() if label.startswith((low, high))]
+    common = [m for m in ("p3", "h", "remeshed")
+              if runs and all(((n.get("refined") or {}).get(m) or {}).get("dip")
+                              for n in runs)]
+    return " ".join(filter(None, (ranking(numbers, low, high, m)
+                                  for m in ("optimizer", *common)))) or None
+
+
 def _mode_q(spec: dict, r: dict) -> float | None:
     """Q of the spectrum's cavity mode nearest resonance ``r``, when it lies within the line."""
     modes = [m for m in spec.get("modes", []) if m.get("Q")]
@@ -859,9 +874,7 @@ def main(argv=None) -> int:
         (large, "fig04_opt_23x16.7", "same topology, larger Q", "fig04_opt_23x16.7.toml"),
         (f"{large}, seed 1", "fig04_opt_23x16.7_s1", "", "fig04_opt_23x16.7.toml")],
         before=sizes, summary=lambda cases: " ".join(filter(None, (
-            pixels_differing(cases, mid), ranking(cases, small, large),
-            ranking(cases, small, large, "p3")  # on the finest model the runs have
-            or ranking(cases, small, large, "remeshed")))) or None)
+            pixels_differing(cases, mid), rankings(cases, small, large)))) or None)
     minus, plus = "W = 0.5190573 (-1%)", "W = 0.5295448 (+1%)"  # (a seed's label: + seed)
     targets = {**(numbers.get("fig10") or {}),  # Fig. 9b's run is the centre's case
                **_headline_case(collected, numbers, "fig09b", "W = 0.5243017 (Fig. 9b)")}
@@ -875,9 +888,7 @@ def main(argv=None) -> int:
         (f"{plus}, seed 1", "fig10_plus_s1", "", "fig10_plus_s1.toml"),
         (f"{plus}, seed 2", "fig10_plus_s2", "", "fig10_plus.toml"),
         (f"{plus}, seed 3", "fig10_plus_s3", "", "fig10_plus.toml")],
-        before=targets, summary=lambda cases: " ".join(filter(None, (
-            ranking(cases, minus, plus), ranking(cases, minus, plus, "p3")
-            or ranking(cases, minus, plus, "remeshed")))) or None)
+        before=targets, summary=lambda cases: rankings(cases, minus, plus))
     collected["fig12"] = intensity(res, "fig12", "fig11", (
         ("paper (intensity)", "", "6,949,943"), ("paper (T dip, Fig. 11)", "", "1,562,581")))
     collected["fig13"] = same_cavity(res, "fig13", [
