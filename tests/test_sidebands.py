@@ -334,6 +334,12 @@ def test_refined_models_follow_the_optimizers_resonance_not_the_nearest():
     far = mode(0.75, 5.79e4)  # the same Q far from the target is another resonance
     assert _cavity_mode([broad, far], W, like) is broad
     assert _cavity_mode([leaky], W, like) is None
+    # Fig. 10, +1% seed 2 on the finer P2 mesh: its pair moved 0.55% below the target,
+    # the followed mode (Q 6.3e5 on the optimizer's model) is the lower one of the two
+    W, like = 0.5295448, {"W0": 0.5295459, "Q": 6.29e5}
+    followed, partner = mode(0.5266519, 3.53e5, 0.36), mode(0.5266751, 1.57e7, 0.36)
+    assert _cavity_mode([followed, partner], W, like) is followed
+    assert _cavity_mode([followed, partner], W) is partner  # nearest the target
 
 
 def test_refined_models_follow_a_given_mode_without_the_optimizers_model(tmp_path,

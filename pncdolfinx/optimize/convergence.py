@@ -51,13 +51,16 @@ def _cavity_mode(modes, W: float, like: dict | None = None):
     """The cavity mode (at least 10% of its energy in the cavity) a model is reported on.
 
     Without ``like``: the one nearest the target. With ``like`` (the optimizer's model's
-    mode, ``{"W0", "Q"}``): the one nearest it in log Q, among those within 0.5% of the
-    target, so that a refined model follows the same resonance even where a second cavity
-    mode (Fig. 3c: a sharp R_A beside a broad R_B) is nearer the target on that mesh.
+    mode, ``{"W0", "Q"}``): the one nearest it in log Q, among those within the sweep's
+    reach of the target (W (1 -+ MAX_SPAN)), so that a refined model follows the same
+    resonance even where a second cavity mode (Fig. 3c: a sharp R_A beside a broad R_B) is
+    nearer the target on that mesh. (The in-plane cavities move by up to 1.2% from the
+    optimizer's model to the finer P2 mesh, Fig. 10: a window of 0.5% had lost a pair's
+    followed mode there and reported its partner, Q 1.6e7 against 3.5e5.)
     """
     cav = [m for m in modes if m.fraction >= 0.1]
     if like is not None:
-        near = [m for m in cav if abs(m.W.real - W) <= 5e-3 * W]
+        near = [m for m in cav if abs(m.W.real - W) <= MAX_SPAN * W]
         if near:
             return min(near, key=lambda m: (abs(math.log(m.Q / like["Q"])),
                                             abs(m.W.real - like["W0"])))
