@@ -318,7 +318,7 @@ def test_refined_models_follow_the_optimizers_resonance_not_the_nearest():
     # reported on R_A, which the optimizer's mode identifies by its Q
     from types import SimpleNamespace
 
-    from pncdolfinx.optimize.convergence import _cavity_mode
+    from pncdolfinx.optimize.convergence import _cavity_mode, _rivals
 
     def mode(W, Q, fraction=0.18):
         return SimpleNamespace(W=complex(W, W / (2 * Q)), Q=Q, fraction=fraction)
@@ -340,6 +340,12 @@ def test_refined_models_follow_the_optimizers_resonance_not_the_nearest():
     followed, partner = mode(0.5266519, 3.53e5, 0.36), mode(0.5266751, 1.57e7, 0.36)
     assert _cavity_mode([followed, partner], W, like) is followed
     assert _cavity_mode([followed, partner], W) is partner  # nearest the target
+    assert _rivals([followed, partner], W, like, followed) == []  # Q 25x apart: clear
+    # Fig. 11 on P3: the pair's Q (1.3e5, 2.2e5) both near the optimizer's 1.27e5: said
+    W, like = 0.5976896, {"W0": 0.5976889, "Q": 1.27e5}
+    lower, upper = mode(0.5935400, 1.34e5, 0.29), mode(0.5935827, 2.22e5, 0.29)
+    assert _cavity_mode([lower, upper], W, like) is lower
+    assert _rivals([lower, upper], W, like, lower) == [upper]
 
 
 def test_refined_models_follow_a_given_mode_without_the_optimizers_model(tmp_path,
