@@ -72,8 +72,8 @@ def _cavity_mode(modes, W: float, like: dict | None = None):
 def _rivals(modes, W: float, like: dict, chosen) -> list:
     """Cavity modes :func:`_cavity_mode` could have followed nearly as well as ``chosen``.
 
-    Those within its reach of the target whose Q is within a factor 2 as near ``like``'s
-    (in log Q) as the chosen one's: a pair whose Q is not converged on this model, where
+    Those within its reach of the target whose |log(Q / like's Q)| exceeds the chosen
+    one's by less than log 2: a pair whose Q is not converged on this model, where
     following by Q is a guess that the report must say.
     """
     gap = abs(math.log(chosen.Q / like["Q"])) + math.log(2)
@@ -394,11 +394,12 @@ def _sweep(model, cfg, opt, folder, say, n_points, max_solves, t0, like=None) ->
     modes = ModeRecord(model, folder / "modes.jsonl", model_key(cfg, opt.polarization),
                        progress=say).modes(W, nev=4)
     mode = _cavity_mode(modes, W, like)
-    for m in _rivals(modes, W, like, mode) if like is not None and mode is not None else ():
-        say(f"{folder.name}: cavity mode {m.W.real:.7f} (Q {m.Q:.4g}) is nearly as near the "
-            f"followed Q {like['Q']:.4g} as {mode.W.real:.7f} (Q {mode.Q:.4g}), the one "
-            "reported: a pair whose Q is not converged here (both in cavity_modes; --probe "
-            "solves T at the other)")
+    if like is not None and mode is not None:
+        for m in _rivals(modes, W, like, mode):
+            say(f"{folder.name}: cavity mode {m.W.real:.7f} (Q {m.Q:.4g}) is nearly as near "
+                f"the followed Q {like['Q']:.4g} as {mode.W.real:.7f} (Q {mode.Q:.4g}), the "
+                "one reported: a pair whose Q is not converged here (both in cavity_modes; "
+                "--probe solves T at the other)")
     if mode is not None:
         W0, gamma = mode.W.real, mode.W.real / mode.Q
         lo, hi = sweep_window(W, W0, gamma)
