@@ -348,6 +348,53 @@ def test_refined_models_follow_the_optimizers_resonance_not_the_nearest():
     assert _rivals([lower, upper], W, like, lower) == [upper]
 
 
+def test_a_refined_sweep_says_when_its_followed_mode_has_a_rival(tmp_path, monkeypatch):
+    """_sweep names the pair's other mode when both are as near the followed Q (Fig. 11
+    on P3), and says nothing when the choice is clear (Fig. 10 +1% seed 2)."""
+    from types import SimpleNamespace
+
+    import pncdolfinx.spectrum
+    from pncdolfinx.optimize import convergence
+
+    class Stop(Exception):
+        pass
+
+    def mode(W, Q):
+        return SimpleNamespace(W=complex(W, W / (2 * Q)), Q=Q, fraction=0.3)
+
+    found = []
+
+    class Record:  # the mode solve's record, without a model
+        def __init__(self, *a, **k):
+            pass
+
+        def modes(self, W, nev):
+            return found
+
+    def window(*a):
+        raise Stop  # past the choice of the mode: no sweep
+
+    monkeypatch.setattr(pncdolfinx.spectrum, "ModeRecord", Record)
+    monkeypatch.setattr(pncdolfinx.spectrum, "model_key", lambda *a: "k")
+    monkeypatch.setattr(convergence, "sweep_window", window)
+    for pair, W, like, rival in (
+            ([mode(0.5935400, 1.34e5), mode(0.5935827, 2.22e5)], 0.5976896,
+             {"W0": 0.5976889, "Q": 1.27e5}, "0.5935827 (Q 2.22e+05)"),
+            ([mode(0.5266519, 3.53e5), mode(0.5266751, 1.57e7)], 0.5295448,
+             {"W0": 0.5295459, "Q": 6.29e5}, None)):
+        found[:] = pair
+        said = []
+        opt = SimpleNamespace(W=W, polarization="inplane")
+        with pytest.raises(Stop):
+            convergence._sweep(None, None, opt, tmp_path / "p3", said.append, 11, 40, 0.0,
+                               like=like)
+        if rival is None:
+            assert said == []
+        else:
+            (msg,) = said
+            assert msg.startswith(f"p3: cavity mode {rival}") and "0.5935400" in msg
+
+
 def test_refined_models_follow_a_given_mode_without_the_optimizers_model(tmp_path,
                                                                           monkeypatch):
     """converge(follow=...): a committed design solved on the remeshed models alone
