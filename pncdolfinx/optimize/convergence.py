@@ -58,27 +58,35 @@ def _cavity_mode(modes, W: float, like: dict | None = None):
     optimizer's model to the finer P2 mesh, Fig. 10: a window of 0.5% had lost a pair's
     followed mode there and reported its partner, Q 1.6e7 against 3.5e5.)
     """
-    cav = [m for m in modes if m.fraction >= 0.1]
     if like is not None:
-        near = [m for m in cav if abs(m.W.real - W) <= MAX_SPAN * W]
+        near = _followable(modes, W)
         if near:
-            return min(near, key=lambda m: (abs(math.log(m.Q / like["Q"])),
-                                            abs(m.W.real - like["W0"])))
+            return min(near, key=lambda m: (_q_distance(m, like), abs(m.W.real - like["W0"])))
+    cav = [m for m in modes if m.fraction >= 0.1]
     if not cav:
         return None
     return min(cav, key=lambda m: abs(m.W.real - W))
 
 
+def _followable(modes, W: float) -> list:
+    """The cavity modes (10% of their energy in the cavity) within W (1 -+ MAX_SPAN)."""
+    return [m for m in modes if m.fraction >= 0.1 and abs(m.W.real - W) <= MAX_SPAN * W]
+
+
+def _q_distance(m, like: dict) -> float:
+    """|log(Q / like's Q)|: how far a mode is in Q from the one followed."""
+    return abs(math.log(m.Q / like["Q"]))
+
+
 def _rivals(modes, W: float, like: dict, chosen) -> list:
     """Cavity modes :func:`_cavity_mode` could have followed nearly as well as ``chosen``.
 
-    Those within its reach of the target whose |log(Q / like's Q)| exceeds the chosen
-    one's by less than log 2: a pair whose Q is not converged on this model, where
-    following by Q is a guess that the report must say.
+    Those of :func:`_followable` whose :func:`_q_distance` exceeds the chosen one's by
+    less than log 2: a pair whose Q is not converged on this model, where following by Q
+    is a guess that the report must say.
     """
-    gap = abs(math.log(chosen.Q / like["Q"])) + math.log(2)
-    return [m for m in modes if m is not chosen and m.fraction >= 0.1
-            and abs(m.W.real - W) <= MAX_SPAN * W and abs(math.log(m.Q / like["Q"])) <= gap]
+    gap = _q_distance(chosen, like) + math.log(2)
+    return [m for m in _followable(modes, W) if m is not chosen and _q_distance(m, like) <= gap]
 
 
 def _line(data: dict, W0: float):
