@@ -29,7 +29,7 @@ import numpy as np
 
 from pncdolfinx import _stack  # noqa: F401  (must precede dolfinx)
 from pncdolfinx.atomic import write_file, write_json
-from pncdolfinx.geometry.layouts import OUTER_SIDES, Layout
+from pncdolfinx.geometry.layouts import OUTER_SIDES, Layout, Rect, Segment
 from pncdolfinx.params import Resolution
 
 __all__ = [
@@ -74,6 +74,8 @@ def mesh_key(layout: Layout, resolution: Resolution) -> str:
     res = asdict(resolution)
     res.pop("degree")  # the FE degree does not change the mesh
     res.pop("max_cells")  # a limit, not a mesh setting
+    if res.pop("mirror") and mirror_line_x(layout, resolution) is not None:
+        res["mirror"] = True  # (meshes made whole keep the keys they had before it existed)
     blob = json.dumps({"layout": layout.geometry_key(), "resolution": res, "format": MESH_FORMAT,
                        "gmsh": gmsh.__version__}, sort_keys=True, default=float)
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
@@ -302,6 +304,11 @@ def build_model(layout: Layout, resolution: Resolution) -> dict[str, dict[str, i
     gmsh.model.add(layout.name)
     tiles = [rect for _, rect in layout.pml_rects()] + [layout.interior]
     tiles += [c.rect for c in layout.cavities] + [rect for _, rect in layout.monitors]
+    xm = mirror_line_x(layout, resolution)
+    if xm is not None:  # the images of the monitors (Sigma_out's: plain solid), so that the
+        known = {_rounded(r) for r in tiles}  # half meshed holds both halves' edges
+        tiles += [g for g in (_image_rect(r, xm) for _, r in layout.monitors)
+                  if _rounded(g) not in known]
     surfaces = [(2, _rect(occ, r)) for r in tiles]
     if len(surfaces) > 1:
         surfaces, _ = occ.fragment(surfaces[:1], surfaces[1:])
@@ -315,11 +322,19 @@ def build_model(layout: Layout, resolution: Resolution) -> dict[str, dict[str, i
         raise MeshingError(f"{layout.name}: nothing solid is left after cutting the holes")
     ym = layout.mirror_y
     segments = [seg for _, seg in layout.lines]
+    box = layout.box
     if ym is not None:  # mesh the upper half only; its mirror image is the lower half
-        box = layout.box
         half = occ.addRectangle(box.x0, ym, 0.0, box.x1 - box.x0, box.y1 - ym)
         surfaces, _ = occ.intersect(surfaces, [(2, half)])
-        segments = [c for c in (_upper_part(seg, ym) for seg in segments) if c is not None]
+        segments = [c for c in (_part_beyond(seg, ym, 1) for seg in segments) if c is not None]
+    if xm is not None:  # the right half, with the images of the lines (the source's: in
+        # no group) so that its mirror image holds the left half's
+        half = occ.addRectangle(xm, box.y0, 0.0, box.x1 - xm, box.y1 - box.y0)
+        surfaces, _ = occ.intersect(surfaces, [(2, half)])
+        images = [Segment(2 * xm - g.x0, g.y0, 2 * xm - g.x1, g.y1) for g in segments]
+        segments = list({_rounded(g): g for g in (
+            c for c in (_part_beyond(g, xm, 0) for g in segments + images) if c is not None)
+        }.values())
     if segments:
         lines = []
         for seg in segments:
@@ -333,8 +348,11 @@ def build_model(layout: Layout, resolution: Resolution) -> dict[str, dict[str, i
     cell_groups = _classify_faces(layout, faces)
     face_group = {f: name for name, fs in cell_groups.items() for f in fs}
     facet_groups = _classify_curves(layout, face_group)
-    if ym is None:  # physical groups before meshing, as always (the .msh stays byte-identical)
-        tags = _add_groups(layout, cell_groups, facet_groups)
+    for at, axis in ((ym, 1), (xm, 0)):
+        if at is not None:  # the half's cut along the mirror line is inside the device
+            _drop_boundaries_on_line(facet_groups, at, axis)
+    if ym is None and xm is None:  # physical groups before meshing, as always (the .msh
+        tags = _add_groups(layout, cell_groups, facet_groups)  # stays byte-identical)
     _set_periodic(layout)
     if layout.boundary_segments:
         _fix_cavity_boundaries(layout)
@@ -351,7 +369,89 @@ def build_model(layout: Layout, resolution: Resolution) -> dict[str, dict[str, i
     if ym is not None:
         _mirror_mesh(ym, cell_groups, facet_groups)
         tags = _add_groups(layout, cell_groups, facet_groups)
+    if xm is not None:
+        _mirror_mesh(xm, cell_groups, facet_groups, axis=0, place=_x_twin_groups(layout, xm))
+        tags = _add_groups(layout, cell_groups, facet_groups)
     return tags
+
+
+def mirror_line_x(layout: Layout, resolution: Resolution) -> float | None:
+    """The line x = c the device is meshed about as two mirror halves (``resolution.mirror``).
+
+    The mirror through the cavity (:func:`pncdolfinx.analysis.symmetry.cavity_mirror`).
+    None without ``mirror``, and for what has no cavity to mirror (the reference device)
+    or whose cavity boundary is fixed segment by segment (the condensed evaluator's
+    exterior and cavity cell): those are meshed whole. A MeshingError when the device has
+    no such mirror, or is meshed about a horizontal one (the T-splitter).
+    """
+    if not getattr(resolution, "mirror", False) or not layout.cavities or \
+            layout.boundary_segments:
+        return None
+    from pncdolfinx.analysis.symmetry import cavity_mirror
+
+    if layout.mirror_y is not None:
+        raise MeshingError(f"{layout.name}: [resolution] mirror meshes a device about the "
+                           "vertical line through its cavity; this one is meshed about its "
+                           f"horizontal mirror y = {layout.mirror_y}")
+    c = cavity_mirror(layout)
+    if c is None:
+        raise MeshingError(f"{layout.name}: [resolution] mirror = true needs a device that "
+                           "is its own mirror image about the vertical line through its "
+                           "cavity (box, crystal, guides and the cavity's design)")
+    return c
+
+
+def _rounded(g) -> tuple:
+    return tuple(round(float(v), 9) for v in g.as_tuple())
+
+
+def _image_rect(r, xm: float) -> Rect:
+    return Rect(2 * xm - r.x1, r.y0, 2 * xm - r.x0, r.y1)
+
+
+def _drop_boundaries_on_line(facet_groups: dict, at: float, axis: int) -> None:
+    """Take the curves on the mirror line out of the boundary groups (holes, pixels).
+
+    In the meshed half they bound the solid on one side only, so that they were classified
+    as a boundary; once mirrored they are inside the device.
+    """
+    for name in ("holes", "pixels"):
+        if name in facet_groups:
+            facet_groups[name] = [c for c in facet_groups[name]
+                                  if not _on_line(_bbox(1, c), at, axis)]
+
+
+def _on_line(bb, at: float, axis: int) -> bool:
+    return abs(bb[axis] - at) < _TOL and abs(bb[axis + 2] - at) < _TOL
+
+
+def _x_twin_groups(layout: Layout, xm: float):
+    """Where the mirror image (about x = xm) of a meshed entity belongs: its groups.
+
+    Cells by the image's position among the layout's regions (the image of Sigma_out is
+    plain solid, that of its ghost is Sigma_out); curves in the line groups the image
+    lies on, with ``outer_left`` and ``outer_right`` swapped and the other boundary groups
+    (holes, pixels, cavity boundary) kept.
+    """
+    regions = layout.regions()
+
+    def place(dim: int, entity: int, groups: list[str]) -> list[str]:
+        x0, y0, x1, y1 = _bbox(dim, entity)
+        bb = (2 * xm - x1, y0, 2 * xm - x0, y1)
+        if dim == 2:
+            return [next(n for n, rect in regions if _inside(bb, rect))]
+        out = []
+        for name, seg in layout.lines:
+            sx0, sx1 = sorted((seg.x0, seg.x1))
+            sy0, sy1 = sorted((seg.y0, seg.y1))
+            if (sx0 - _TOL <= bb[0] and bb[2] <= sx1 + _TOL and sy0 - _TOL <= bb[1]
+                    and bb[3] <= sy1 + _TOL):
+                out.append(name)
+        swap = {"outer_left": "outer_right", "outer_right": "outer_left"}
+        lines = {n for n, _ in layout.lines}
+        return out + [swap.get(g, g) for g in groups if g not in lines]
+
+    return place
 
 
 def _add_groups(layout: Layout, cell_groups, facet_groups) -> dict[str, dict[str, int]]:
@@ -371,30 +471,33 @@ def _add_groups(layout: Layout, cell_groups, facet_groups) -> dict[str, dict[str
     return tags
 
 
-def _upper_part(seg, ym: float):
-    """The part of a segment with y >= ym (``None`` if it has none of positive length)."""
-    from pncdolfinx.geometry.layouts import Segment
+def _part_beyond(seg, at: float, axis: int):
+    """The part of a segment with coordinate ``axis`` (0: x, 1: y) >= at, or None.
 
-    (xa, ya), (xb, yb) = sorted([(seg.x0, seg.y0), (seg.x1, seg.y1)], key=lambda p: p[1])
-    if yb <= ym + _TOL:
+    None when that part has no positive length.
+    """
+    a, b = sorted([(seg.x0, seg.y0), (seg.x1, seg.y1)], key=lambda p: p[axis])
+    if b[axis] <= at + _TOL:
         return None
-    if ya < ym:
-        xa = xa + (xb - xa) * (ym - ya) / (yb - ya)
-        ya = ym
-    return Segment(xa, ya, xb, yb)
+    if a[axis] < at:
+        t = (at - a[axis]) / (b[axis] - a[axis])
+        a = tuple(at if k == axis else a[k] + (b[k] - a[k]) * t for k in (0, 1))
+    return Segment(a[0], a[1], b[0], b[1])
 
 
 #: Vertex order of a triangle's mirror image with the orientation kept (3 and 6 nodes).
 _FLIP = {2: [0, 2, 1], 9: [0, 2, 1, 5, 4, 3]}
 
 
-def _mirror_mesh(ym: float, cell_groups: dict, facet_groups: dict) -> None:
-    """Add the mirror image about y = ym of the meshed upper half, node for node.
+def _mirror_mesh(ym: float, cell_groups: dict, facet_groups: dict, *, axis: int = 1,
+                 place=None) -> None:
+    """Add the mirror image about y = ym (``axis`` 1; x = ym: 0) of the meshed half.
 
     Every entity off the mirror line gets a discrete twin with mirrored nodes and elements
     (triangles reordered to keep their orientation); nodes on the line are shared. The twins
-    join the groups of the mirrored names (``pml_top`` -> ``pml_bottom``, ...), so the whole
-    mesh is exactly symmetric, whatever the unstructured mesher did in the half.
+    join the groups of the mirrored names (``pml_top`` -> ``pml_bottom``, ...), or those
+    ``place(dim, entity, its groups)`` gives, so the whole mesh is exactly symmetric,
+    whatever the unstructured mesher did in the half.
     """
     import gmsh
 
@@ -408,8 +511,7 @@ def _mirror_mesh(ym: float, cell_groups: dict, facet_groups: dict) -> None:
     on_line, shared = set(), set()
     for dim in (0, 1):
         for _, t in gmsh.model.getEntities(dim):
-            _, y0, _, y1 = _bbox(dim, t)
-            if abs(y0 - ym) < _TOL and abs(y1 - ym) < _TOL:
+            if _on_line(_bbox(dim, t), ym, axis):
                 on_line.add((dim, t))
                 shared.update(mesh.getNodes(dim, t, includeBoundary=True)[0].tolist())
     node_off = int(mesh.getMaxNodeTag())
@@ -429,7 +531,7 @@ def _mirror_mesh(ym: float, cell_groups: dict, facet_groups: dict) -> None:
             twin[(dim, t)] = new
             ntags, coords, _ = mesh.getNodes(dim, t, includeBoundary=False)
             xyz = np.asarray(coords).reshape(-1, 3).copy()
-            xyz[:, 1] = 2.0 * ym - xyz[:, 1]
+            xyz[:, axis] = 2.0 * ym - xyz[:, axis]
             keep = ~np.isin(np.asarray(ntags, dtype=np.int64), shared_arr)
             if keep.any():
                 mesh.addNodes(dim, new, (np.asarray(ntags)[keep] + node_off).tolist(),
@@ -446,6 +548,20 @@ def _mirror_mesh(ym: float, cell_groups: dict, facet_groups: dict) -> None:
                                  [conn.ravel().tolist()])
     mesh.renumberNodes()  # the shared nodes leave gaps in the tags: DOLFINx wants 1..n
     mesh.renumberElements()
+    if place is not None:
+        for groups, dim in ((cell_groups, 2), (facet_groups, 1)):
+            member: dict[int, list[str]] = {}
+            for name, ents in groups.items():
+                for e in ents:
+                    member.setdefault(e, []).append(name)
+            adds: dict[str, list[int]] = {}
+            for (d, e), new in twin.items():
+                if d == dim:
+                    for name in place(dim, e, member.get(e, [])):
+                        adds.setdefault(name, []).append(new)
+            for name, ents in adds.items():
+                groups[name] = groups[name] + ents
+        return
     for groups, dim in ((cell_groups, 2), (facet_groups, 1)):
         images = {name: [twin[(dim, e)] for e in ents if (dim, e) in twin]
                   for name, ents in groups.items()}

@@ -352,6 +352,11 @@ class Resolution:
         degree: Lagrange degree of the displacement field.
         geometry_order: polynomial order of the mesh geometry (2 = curved hole boundaries).
         max_cells: refuse to mesh when the estimated triangle count exceeds this.
+        mirror: mesh the device as two mirror halves about the vertical line through its
+            cavity (the drop and raising filters are their own image under it), node for
+            node: its modes are then exactly even or odd, and a near-degenerate pair of
+            the cavity (one of each) is not mixed by the mesh's asymmetry. The condensed
+            evaluator's exterior is meshed whole.
     """
 
     h_bulk: float = 0.1
@@ -360,6 +365,7 @@ class Resolution:
     degree: int = 2
     geometry_order: int = 2
     max_cells: int = 5_000_000
+    mirror: bool = False
 
     def __post_init__(self):
         _check("Resolution", "h_bulk", self.h_bulk,
@@ -374,6 +380,8 @@ class Resolution:
         _check("Resolution", "geometry_order", self.geometry_order,
                self.geometry_order in (1, 2), "geometry order must be 1 or 2")
         _count("Resolution", "max_cells", self.max_cells, minimum=1)
+        _check("Resolution", "mirror", self.mirror, isinstance(self.mirror, bool),
+               "must be true or false")
 
     def ligament_size(self, lattice: Lattice) -> float:
         """Element size at the ligaments of ``lattice``."""

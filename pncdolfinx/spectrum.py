@@ -25,6 +25,7 @@ import numpy as np
 from pncdolfinx.analysis.poles import Pole, pole_points
 from pncdolfinx.analysis.reflection import fit_bloch_waves
 from pncdolfinx.analysis.spectra import Resonance, find_resonances, refinement_points
+from pncdolfinx.analysis.symmetry import with_parity
 from pncdolfinx.atomic import write_json
 from pncdolfinx.geometry.devices import device_layout, family_of, normalization_layout
 from pncdolfinx.params import DeviceConfig, Sweep, omega_hat_from_W
@@ -138,10 +139,11 @@ class DeviceModel:
         from pncdolfinx.solvers.modes import complex_modes
 
         try:
-            return complex_modes(self.device, W_target, nev=nev)
+            found = complex_modes(self.device, W_target, nev=nev)
         finally:
             if self.low_memory:  # (K and M, assembled for the mode solve alone)
                 self.device.free_operators()
+        return with_parity(found, device_layout(self.cfg), self.polarization)
 
     def evaluate(self, W: float) -> dict[str, float]:
         """Fluxes, cavity energy and output amplitude of device (and reference) at W.
@@ -699,7 +701,7 @@ def _valid_mode_record(rec) -> bool:
     modes = rec.get("modes")
     return isinstance(modes, list) and all(
         isinstance(m, dict) and all(isinstance(m.get(f), float) for f in _MODE_FIELDS)
-        for m in modes)
+        and isinstance(m.get("parity", 0.0), float) for m in modes)
 
 
 class ModeRecord:
@@ -774,7 +776,7 @@ class ModeRecord:
             raise ModeNotFoundError(rec["error"])
         return [Mode(omega=complex(d["omega_real"], d["omega_imag"]),
                      W=complex(d["W_real"], d["W_imag"]), Q=d["Q"], fraction=d["fraction"],
-                     u=None) for d in rec["modes"]]
+                     u=None, parity=d.get("parity")) for d in rec["modes"]]
 
 
 def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,

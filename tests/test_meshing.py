@@ -1,6 +1,7 @@
 """Conforming gmsh meshes: group areas against the analytic values, lines, tags, errors."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -233,3 +234,62 @@ def test_a_field_of_another_degree_than_its_mesh_is_saved(mesh_cache, tmp_path):
     assert np.allclose(w.x.array, 1 + xg[:, 0] - 2 * xg[:, 1] + 1j * xg[:, 1], atol=1e-12)
     save_field(u, dm.layout, tmp_path, "field", comm=MPI.COMM_WORLD)
     assert (tmp_path / "field.xdmf").exists() and (tmp_path / "field.npz").exists()
+
+
+# a cavity with the square's symmetry, and vacuum on the mirror line x = 3.5
+SYMMETRIC = np.ones((6, 6), dtype=np.int8)
+SYMMETRIC[2:4, 2:4] = 0
+SYMMETRIC[0, 0] = SYMMETRIC[0, 5] = SYMMETRIC[5, 0] = SYMMETRIC[5, 5] = 0
+
+
+def test_mirror_meshing_is_symmetric_node_for_node(mesh_cache):
+    """[resolution] mirror: the drop filter meshed as two halves about the vertical line
+    through its cavity. gamma_in and gamma_out (x = 3, 4.5) are not each other's images
+    about x = 3.5, nor are the source and Sigma_out: each group keeps its exact length and
+    area, and every node's mirror image is a node."""
+    from scipy.spatial import cKDTree
+
+    from pncdolfinx.meshing import mesh_key, mirror_line_x
+
+    cfg = small_config(design=SYMMETRIC)
+    res = Resolution(h_bulk=0.2, mirror=True)
+    lay = device_layout(cfg)
+    assert mirror_line_x(lay, res) == pytest.approx(3.5)
+    dm = create_mesh(lay, res, cache=mesh_cache)
+    check_areas(dm)
+    x = dm.mesh.geometry.x[:, :2]
+    image = np.column_stack([7.0 - x[:, 0], x[:, 1]])
+    dist, _ = cKDTree(x).query(image)
+    assert dist.max() < 1e-12
+    whole = create_mesh(lay, Resolution(h_bulk=0.2), cache=mesh_cache)
+    check_areas(whole)
+    dist, _ = cKDTree(whole.mesh.geometry.x[:, :2]).query(
+        np.column_stack([7.0 - whole.mesh.geometry.x[:, 0], whole.mesh.geometry.x[:, 1]]))
+    assert dist.max() > 1e-3  # (gmsh alone does not make it symmetric)
+    # the half's cut along x = 3.5 (through solid pixels and between the holes above and
+    # below the cavity) is inside the device: not a pixel or hole boundary
+    a, b = dm.lengths(), whole.lengths()
+    assert a["pixels"] == pytest.approx(b["pixels"], rel=1e-12)
+    assert a["holes"] == pytest.approx(b["holes"], rel=1e-5)
+    assert mesh_key(lay, res) != mesh_key(lay, Resolution(h_bulk=0.2))
+    # what has no cavity to mirror about (the reference device) is meshed whole
+    assert mirror_line_x(lay.reference(), res) is None
+
+
+def test_mirror_meshing_refuses_a_device_without_that_mirror():
+    from pncdolfinx.meshing import mesh_key
+
+    res = Resolution(h_bulk=0.2, mirror=True)
+    lopsided = replace(small_config(design=SYMMETRIC), pml=PML(left=1, right=2, bottom=1, top=1))
+    with pytest.raises(MeshingError, match="its own mirror image about the vertical line"):
+        mesh_key(device_layout(lopsided), res)
+    with pytest.raises(MeshingError, match="its own mirror image about the vertical line"):
+        create_mesh(device_layout(lopsided), res)
+    from test_devices import small
+
+    with pytest.raises(MeshingError, match="horizontal mirror y = 0"):
+        mesh_key(device_layout(small("t_splitter")), res)
+    from pncdolfinx.params import ParameterError
+
+    with pytest.raises(ParameterError, match="mirror.*must be true or false"):
+        Resolution(mirror="yes")

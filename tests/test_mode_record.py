@@ -64,6 +64,28 @@ def test_searches_are_taken_from_the_record_and_failures_kept(tmp_path):
     assert len(fresh.calls) == 4
 
 
+def test_a_modes_parity_is_kept_in_the_record_and_old_records_stay_valid(tmp_path):
+    from dataclasses import replace
+
+    path = tmp_path / "modes.jsonl"
+
+    class Parities(_Model):
+        def modes(self, W, nev=4):
+            a, b = super().modes(W, nev)
+            return [replace(a, parity=-0.9999), b]  # (b: a device without the mirror)
+
+    ModeRecord(Parities(), path, "k").modes(0.6)
+    got = ModeRecord(_Model(), path, "k").modes(0.6)
+    assert [m.parity for m in got] == [-0.9999, None]
+    old = tmp_path / "old.jsonl"  # written before modes had a parity
+    ModeRecord(_Model(), old, "k").modes(0.6)
+    assert "parity" not in old.read_text()
+    model, said = _Model(), []
+    assert [m.parity for m in ModeRecord(model, old, "k", progress=said.append).modes(0.6)] \
+        == [None, None]
+    assert said == [] and model.calls == []
+
+
 @pytest.mark.parametrize("damage", ["cut line", "wrong number", "no modes", "not json"])
 def test_damaged_mode_records_are_searched_again(tmp_path, damage):
     path = tmp_path / "modes.jsonl"

@@ -7,7 +7,12 @@ import numpy as np
 import pytest
 from conftest import tiny_filter
 
-from pncdolfinx.analysis.symmetry import symmetry_characters
+from pncdolfinx.analysis.symmetry import (
+    cavity_mirror,
+    cavity_parity,
+    parity_label,
+    symmetry_characters,
+)
 from pncdolfinx.cli import main
 from pncdolfinx.geometry.layouts import point_defect
 from pncdolfinx.meshing import create_mesh
@@ -53,6 +58,14 @@ def test_cavity_modes_belong_to_irreducible_representations(defect_mesh, pol, W,
     chars = symmetry_characters(mode.u, GRID, pol)
     for op, sign in expected.items():
         assert chars[op] == pytest.approx(sign, abs=1e-4), (op, chars)
+    # the cavity parity (the mirror through the cavity, sampled in its solid pixels alone)
+    # is the character of mirror_x found on the grid about the whole defect
+    lay = point_defect(Lattice(), FILLED, n_cells=3, pml=2)
+    (c,) = [cavity_mirror(lay)]
+    assert c == pytest.approx(0.0)
+    p = cavity_parity(mode.u, lay.cavities[0], pol, c)
+    assert p == pytest.approx(expected["mirror_x"], abs=1e-4)
+    assert parity_label(p) == ("even" if expected["mirror_x"] > 0 else "odd")
 
 
 def small_filter():
@@ -105,6 +118,7 @@ def test_optimizers_model_has_its_own_eigenfrequencies(mesh_cache, tmp_path):
     glued = ev.glued_device(solid)
     mode = glued.modes(0.596, nev=4)[0]
     assert mode.fraction > 0.3 and 30 < mode.Q < 300
+    assert mode.parity == pytest.approx(1.0, abs=1e-3)  # the filled cell's monopole: even
     w0, gamma = mode.W.real, mode.W.real / mode.Q
     sweep = Sweep(W_min=w0 - 3 * gamma, W_max=w0 + 3 * gamma, n_points=9, max_solves=24)
     spec = compute_spectrum(cfg, sweep, model=glued, outdir=tmp_path)
@@ -114,10 +128,10 @@ def test_optimizers_model_has_its_own_eigenfrequencies(mesh_cache, tmp_path):
     pole = min(spec.poles, key=lambda p: abs(p["W0"] - w0))
     assert pole["W0"] == pytest.approx(w0, rel=1e-6)
     assert pole["Q"] == pytest.approx(mode.Q, rel=1e-3)
-    full = complex_modes(DeviceModel(cfg, "sh", cache=mesh_cache, reference=False).device,
-                         0.596, nev=4)[0]
+    full = DeviceModel(cfg, "sh", cache=mesh_cache, reference=False).modes(0.596, nev=4)[0]
     assert full.W.real == pytest.approx(w0, rel=2e-3)  # the remeshed device: within the
     assert full.Q == pytest.approx(mode.Q, rel=0.05)  # discretization error
+    assert full.parity == pytest.approx(1.0, abs=1e-2)  # (its gmsh mesh is not symmetric)
 
 
 def test_target_outside_gap_and_no_mode(mesh_cache, tmp_path):
@@ -153,3 +167,21 @@ def test_pnc_mode_and_plot(tmp_path, mesh_cache):
     fe = np.asarray(Image.open(out / "mode_field_fe.png").convert("L"), dtype=float)
     assert fe.std() > 20  # the pyvista rendering of the FE field is not blank
     assert main(["plot", str(tmp_path / "nothing")]) == 2
+
+
+def test_a_device_meshed_as_mirror_halves_has_exactly_even_and_odd_modes(mesh_cache):
+    """[resolution] mirror: the cavity's parity is +-1 to round-off (a gmsh mesh of the
+    whole device only approximates it), and the modes are those of the whole mesh within
+    the discretization error."""
+    from pncdolfinx.spectrum import DeviceModel
+
+    cfg = small_filter()
+    halves = replace(cfg, resolution=replace(cfg.resolution, mirror=True))
+    whole = DeviceModel(cfg, "sh", cache=mesh_cache, reference=False).modes(0.596, nev=4)
+    mirrored = DeviceModel(halves, "sh", cache=mesh_cache, reference=False).modes(0.596, nev=4)
+    assert len(mirrored) >= 4 and all(abs(abs(m.parity) - 1) < 1e-10 for m in mirrored)
+    a, b = whole[0], mirrored[0]  # the filled cell's monopole
+    assert b.fraction > 0.3 and b.parity > 0
+    assert b.W.real == pytest.approx(a.W.real, rel=1e-3)
+    assert b.Q == pytest.approx(a.Q, rel=0.05)
+    assert a.parity == pytest.approx(1.0, abs=1e-2)

@@ -348,6 +348,35 @@ def test_refined_models_follow_the_optimizers_resonance_not_the_nearest():
     assert _rivals([lower, upper], W, like, lower) == [upper]
 
 
+def test_refined_models_follow_the_parity_of_a_pair_where_it_is_clear():
+    # Fig. 7, H = 3a: the cavity's pair is even (Q 8.0e6) and odd (Q 3.44e5, the one the
+    # optimizer's model drops on) under the mirror through the cavity
+    from types import SimpleNamespace
+
+    from pncdolfinx.optimize.convergence import _cavity_mode, _rivals
+
+    def mode(W, Q, parity=None):
+        return SimpleNamespace(W=complex(W, W / (2 * Q)), Q=Q, fraction=0.46, parity=parity)
+
+    W, like = 0.6263142, {"W0": 0.6263134, "Q": 3.44e5, "parity": -0.998}
+    # a mesh that keeps the parities (P3, or any mesh made of mirror halves): the odd
+    # one, though the even one is as near in Q (a pair whose Q is not converged): no rival
+    even, odd = mode(0.6256120, 2.0e5, 0.98), mode(0.6256139, 6.0e5, -0.98)
+    assert _cavity_mode([even, odd], W, {k: like[k] for k in ("W0", "Q")}) is even
+    assert _cavity_mode([even, odd], W, like) is odd
+    assert _rivals([even, odd], W, like, odd) == []
+    # a gmsh mesh that mixes the pair (P2: parities +-0.52): Q decides, and the note says
+    mixed = [mode(0.6260929, 1.268e6, 0.52), mode(0.6260940, 4.485e5, -0.52)]
+    assert _cavity_mode(mixed, W, like) is mixed[1]
+    assert _rivals(mixed, W, like, mixed[1]) == []  # (Q 2.8x apart)
+    # an even followed mode; a mode without parity (an old record) is no candidate then,
+    # unless no mode has that parity clearly
+    like = {"W0": 0.6263131, "Q": 8.0e6, "parity": 0.998}
+    plain = mode(0.6256100, 8.0e6)
+    assert _cavity_mode([plain, even, odd], W, like) is even
+    assert _cavity_mode([plain, odd], W, like) is plain
+
+
 def test_a_refined_sweep_says_when_its_followed_mode_has_a_rival(tmp_path, monkeypatch):
     """_sweep names the pair's other mode when both are as near the followed Q (Fig. 11
     on P3), and says nothing when the choice is clear (Fig. 10 +1% seed 2)."""
@@ -359,8 +388,8 @@ def test_a_refined_sweep_says_when_its_followed_mode_has_a_rival(tmp_path, monke
     class Stop(Exception):
         pass
 
-    def mode(W, Q):
-        return SimpleNamespace(W=complex(W, W / (2 * Q)), Q=Q, fraction=0.3)
+    def mode(W, Q, parity=None):
+        return SimpleNamespace(W=complex(W, W / (2 * Q)), Q=Q, fraction=0.3, parity=parity)
 
     found = []
 
@@ -381,7 +410,12 @@ def test_a_refined_sweep_says_when_its_followed_mode_has_a_rival(tmp_path, monke
             ([mode(0.5935400, 1.34e5), mode(0.5935827, 2.22e5)], 0.5976896,
              {"W0": 0.5976889, "Q": 1.27e5}, "0.5935827 (Q 2.22e+05)"),
             ([mode(0.5266519, 3.53e5), mode(0.5266751, 1.57e7)], 0.5295448,
-             {"W0": 0.5295459, "Q": 6.29e5}, None)):
+             {"W0": 0.5295459, "Q": 6.29e5}, None),
+            # Fig. 11's P3 pair, had the optimizer's model given its mode an odd parity and
+            # the P3 mesh mixed the two (+-0.45): following by Q is the guess said
+            ([mode(0.5935400, 1.34e5, -0.45), mode(0.5935827, 2.22e5, 0.45)], 0.5976896,
+             {"W0": 0.5976889, "Q": 1.27e5, "parity": -0.99},
+             "0.5935827 (Q 2.22e+05, mixed +0.45)")):
         found[:] = pair
         said = []
         opt = SimpleNamespace(W=W, polarization="inplane")
@@ -392,7 +426,9 @@ def test_a_refined_sweep_says_when_its_followed_mode_has_a_rival(tmp_path, monke
             assert said == []
         else:
             (msg,) = said
-            assert msg.startswith(f"p3: cavity mode {rival}") and "0.5935400" in msg
+            assert msg.startswith(f"p3: cavity mode {rival}")
+            assert "0.5935400" in msg
+            assert msg.endswith("the mesh couples the pair") == (like.get("parity") is not None)
 
 
 def test_refined_models_follow_a_given_mode_without_the_optimizers_model(tmp_path,
@@ -453,7 +489,10 @@ def test_refined_models_follow_a_given_mode_without_the_optimizers_model(tmp_pat
     spec.loader.exec_module(script)
     assert script._follow("0.5190597,226751") == {"W0": 0.5190597, "Q": 226751.0}
     assert script._follow(None) is None
-    for bad in ("0.519", "0.519,x", "0.519,-3", "1,2,3"):
+    assert script._follow("0.6263134,344000,odd") == {"W0": 0.6263134, "Q": 344000.0,
+                                                      "parity": -1.0}
+    assert script._follow("0.6263131, 8e6, even")["parity"] == 1.0
+    for bad in ("0.519", "0.519,x", "0.519,-3", "1,2,3", "0.519,3,up", "1,2,odd,4"):
         with pytest.raises(ConfigError, match="--follow"):
             script._follow(bad)
 

@@ -44,7 +44,21 @@ PAPER = {
 }
 MODEL_NAMES = {"optimizer": "optimizer's model (pixel cavity glued to the exterior)",
                "remeshed": "remeshed device, P2", "p3": "remeshed device, P3",
-               "h": "finer mesh, P2 (h/sqrt 2, h/2 in the cavity)"}
+               "h": "finer mesh, P2 (h/sqrt 2, h/2 in the cavity)",
+               "remeshed_sym": "remeshed device, P2, mirror halves (meshed about the cavity)",
+               "p3_sym": "remeshed device, P3, mirror halves",
+               "h_sym": "finer mesh, P2, mirror halves"}
+
+
+def _mode_text(c: dict) -> str:
+    """``0.5976828 (Q 287,667, odd)``: a cavity mode, with its parity when it has one."""
+    from pncdolfinx.analysis.symmetry import parity_label
+
+    p = c.get("parity")
+    label = parity_label(p)
+    if label == "mixed":
+        label = f"mixed {p:+.2f}"
+    return f"{c['W0']:.7f} (Q {c['Q']:,.0f}" + (f", {label})" if label else ")")
 
 
 def _by_model(models: dict) -> dict:
@@ -183,8 +197,8 @@ def optimized(res: Path, fig: str, before: dict | None = None) -> tuple[dict, st
                if len(m.get("cavity_modes", [])) > 1}
     if several:  # 3c: R_A and R_B, on every model
         lines += ["", "Cavity modes found near the target (complex eigenfrequencies, W0 and Q):"]
-        lines += [f"- {MODEL_NAMES.get(n, n)}: " + ", ".join(
-            f"{c['W0']:.7f} (Q {c['Q']:,.0f})" for c in cm) for n, cm in several.items()]
+        lines += [f"- {MODEL_NAMES.get(n, n)}: " + ", ".join(map(_mode_text, cm))
+                  for n, cm in several.items()]
     spec_path = run / "converge" / "optimizer" / "spectrum.json"
     res_all = (json.loads(spec_path.read_text()).get("resonances", []) if spec_path.exists()
                else (before or {}).get("resonances") if kept else None)

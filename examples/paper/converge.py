@@ -12,7 +12,11 @@ pair's second mode outside the window: bright or dark) goes to
 RESULTS/converge/<model>/probes.json. A committed design solved on the refined models
 alone (``--design``, no optimizer's model in converge.json) follows the cavity mode
 nearest the target, unless ``--follow W0,Q`` names its documented mode (numbers.json:
-the case's ``optimizer`` ``mode``): of a near-degenerate pair, the same one.
+the case's ``optimizer`` ``mode``): of a near-degenerate pair, the same one. The models
+``remeshed_sym``, ``p3_sym`` and ``h_sym`` (asked for by name) mesh the device as two
+mirror halves about the cavity: their modes are exactly even or odd, so a pair is not
+mixed by the mesh, and ``--follow W0,Q,odd`` (or the optimizer's model's mode, which
+records its parity) picks the member of that parity.
 
     mpiexec -n 2 .venv/bin/python examples/paper/converge.py CONFIG RESULTS [--models ...]
 
@@ -34,7 +38,13 @@ def main(argv=None) -> int:
     from mpi4py import MPI
 
     from pncdolfinx.config import ConfigError, load_config, load_study, parse_design
-    from pncdolfinx.optimize.convergence import MODELS, converge, probe_modes, refresh
+    from pncdolfinx.optimize.convergence import (
+        DEFAULT_MODELS,
+        MODELS,
+        converge,
+        probe_modes,
+        refresh,
+    )
     from pncdolfinx.params import ParameterError
 
     def load_design(path: Path):
@@ -47,16 +57,19 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("config")
     p.add_argument("results")
-    p.add_argument("--models", default=",".join(MODELS),
-                   help=f"comma-separated, from {', '.join(MODELS)}")
+    p.add_argument("--models", default=",".join(DEFAULT_MODELS),
+                   help=f"comma-separated, from {', '.join(MODELS)} (the *_sym models are "
+                        "meshed as two mirror halves about the cavity: exactly even and odd "
+                        "modes)")
     p.add_argument("--design", default=None,
                    help="design file (.npz of a GA run, .npy or 0/1 text; default: "
                         "RESULTS/best_design.npz)")
-    p.add_argument("--follow", metavar="W0,Q", default=None,
+    p.add_argument("--follow", metavar="W0,Q[,even|odd]", default=None,
                    help="the cavity mode the refined models follow when converge.json has "
                         "no optimizer's model (a committed design: its documented mode, "
-                        "numbers.json); default: the optimizer's model's mode, else the "
-                        "cavity mode nearest the target")
+                        "numbers.json; with its parity, the member of a near-degenerate "
+                        "pair of that parity); default: the optimizer's model's mode, else "
+                        "the cavity mode nearest the target")
     p.add_argument("--max-solves", type=int, default=40)
     p.add_argument("--cache", default=None, help="mesh cache (default: $PNC_MESH_CACHE)")
     p.add_argument("--out-of-core", metavar="FOLDER", default=None,
@@ -149,19 +162,27 @@ def main(argv=None) -> int:
 
 
 def _follow(text: str | None) -> dict | None:
-    """``--follow W0,Q`` as ``{"W0", "Q"}``; a ConfigError naming the problem."""
+    """``--follow W0,Q[,even|odd]`` as ``{"W0", "Q"[, "parity"]}``.
+
+    A ConfigError names the problem.
+    """
     from pncdolfinx.config import ConfigError
 
     if text is None:
         return None
+    parts = text.split(",")
+    parity = {"even": 1.0, "odd": -1.0}
+    extra = {}
+    if len(parts) == 3 and parts[2].strip() in parity:
+        extra = {"parity": parity[parts.pop().strip()]}
     try:
-        W0, Q = (float(x) for x in text.split(","))
+        W0, Q = (float(x) for x in parts)
     except ValueError:
-        raise ConfigError(f"--follow {text!r}: give the mode as W0,Q "
-                          "(for example 0.5190597,226751)") from None
+        raise ConfigError(f"--follow {text!r}: give the mode as W0,Q or W0,Q,even or "
+                          "W0,Q,odd (for example 0.5190597,226751)") from None
     if not (W0 > 0 and Q > 0):
         raise ConfigError(f"--follow {text!r}: W0 and Q must be positive")
-    return {"W0": W0, "Q": Q}
+    return {"W0": W0, "Q": Q, **extra}
 
 
 if __name__ == "__main__":

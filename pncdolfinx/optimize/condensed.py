@@ -36,6 +36,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
+from pncdolfinx.analysis.symmetry import with_parity
 from pncdolfinx.geometry.devices import device_layout
 from pncdolfinx.optimize.evaluate import Evaluation, Evaluator, model_key, reference_energy
 from pncdolfinx.params import DeviceConfig, ParameterError, omega_hat_from_W
@@ -552,7 +553,10 @@ class GluedDevice:
             fc = dolfinx.fem.Function(self.V_c, name="mode")
             fc.x.array[:] = u_c / peak
             modes.append(make_mode(omega, e_cav / total if total > 0 else 0.0, (f, fc)))
-        return rank_modes(modes, W_target, window)
+        cfg = self.ev.cfg
+        layout = device_layout(replace(cfg, cavity=replace(cfg.cavity, design=self.design)))
+        return rank_modes(with_parity(modes, layout, self.ev.polarization, design=self.design,
+                                      piece=1), W_target, window)
 
     def evaluate(self, W: float) -> dict[str, float]:
         """The same quantities as :meth:`pncdolfinx.spectrum.DeviceModel.evaluate`."""

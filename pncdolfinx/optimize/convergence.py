@@ -11,7 +11,11 @@ optimizer's model in linewidths; the field at the optimizer's model's dip goes t
 - ``remeshed``: the whole device meshed by gmsh at the configured resolution;
 - ``p3``: the same mesh with cubic elements (p-refinement);
 - ``h``: P2 on a finer mesh (h_bulk / sqrt 2, 3 elements across the ligaments, h/2 in the
-  cavity).
+  cavity);
+- ``remeshed_sym``, ``p3_sym``, ``h_sym``: the same three meshed as two mirror halves
+  about the vertical line through the cavity (``[resolution] mirror``), so that the
+  modes are exactly even or odd: a near-degenerate pair of the cavity (one of each) is
+  not mixed by the mesh, and each member's Q can converge.
 """
 
 from __future__ import annotations
@@ -27,13 +31,22 @@ import numpy as np
 
 from pncdolfinx.atomic import write_json
 
-__all__ = ["MODELS", "converge", "optimizer_model", "refined"]
+__all__ = ["DEFAULT_MODELS", "MODELS", "converge", "optimizer_model", "refined"]
 
-MODELS = ("optimizer", "remeshed", "p3", "h")
+MODELS = ("optimizer", "remeshed", "p3", "h", "remeshed_sym", "p3_sym", "h_sym")
+
+#: The models :func:`converge` runs by default (the mirrored ones are asked for by name).
+DEFAULT_MODELS = MODELS[:4]
+
+#: Suffix of the models meshed as mirror halves.
+SYM = "_sym"
 
 
 def refined(cfg, model: str):
-    """The device configuration of a remeshed model (``remeshed``, ``p3`` or ``h``)."""
+    """The device configuration of a remeshed model (``remeshed``, ``p3``, ``h``, ``*_sym``)."""
+    if model.endswith(SYM):
+        c = refined(cfg, model.removesuffix(SYM))
+        return replace(c, resolution=replace(c.resolution, mirror=True))
     res = cfg.resolution
     if model == "remeshed":
         return cfg
@@ -56,10 +69,14 @@ def _cavity_mode(modes, W: float, like: dict | None = None):
     resonance even where a second cavity mode (Fig. 3c: a sharp R_A beside a broad R_B) is
     nearer the target on that mesh. (The in-plane cavities move by up to 1.2% from the
     optimizer's model to the finer P2 mesh, Fig. 10: a window of 0.5% had lost a pair's
-    followed mode there and reported its partner, Q 1.6e7 against 3.5e5.)
+    followed mode there and reported its partner, Q 1.6e7 against 3.5e5.) Where the
+    followed mode's parity under the mirror through the cavity is clear (even or odd,
+    :func:`~pncdolfinx.analysis.symmetry.parity_label`), only the modes of the same clear
+    parity are candidates, if there are any: the two members of a near-degenerate pair are
+    one of each, and Q cannot tell them apart where their Q are not converged.
     """
     if like is not None:
-        near = _followable(modes, W)
+        near = _candidates(modes, W, like)
         if near:
             return min(near, key=lambda m: (_q_distance(m, like), abs(m.W.real - like["W0"])))
     cav = [m for m in modes if m.fraction >= 0.1]
@@ -73,6 +90,22 @@ def _followable(modes, W: float) -> list:
     return [m for m in modes if m.fraction >= 0.1 and abs(m.W.real - W) <= MAX_SPAN * W]
 
 
+def _candidates(modes, W: float, like: dict) -> list:
+    """The modes a refined model may follow: :func:`_followable`, of like's clear parity.
+
+    All of :func:`_followable` when like's parity is mixed or unknown, or when no mode of
+    this model has that parity clearly (its mesh mixes the pair): then Q alone decides.
+    """
+    from pncdolfinx.analysis.symmetry import parity_label
+
+    near = _followable(modes, W)
+    label = parity_label(like.get("parity"))
+    if label not in ("even", "odd"):
+        return near
+    same = [m for m in near if parity_label(getattr(m, "parity", None)) == label]
+    return same or near
+
+
 def _q_distance(m, like: dict) -> float:
     """|log(Q / like's Q)|: how far a mode is in Q from the one followed."""
     return abs(math.log(m.Q / like["Q"]))
@@ -81,12 +114,19 @@ def _q_distance(m, like: dict) -> float:
 def _rivals(modes, W: float, like: dict, chosen) -> list:
     """Cavity modes :func:`_cavity_mode` could have followed nearly as well as ``chosen``.
 
-    Those of :func:`_followable` whose :func:`_q_distance` exceeds the chosen one's by
+    Those of :func:`_candidates` whose :func:`_q_distance` exceeds the chosen one's by
     less than log 2: a pair whose Q is not converged on this model, where following by Q
-    is a guess that the report must say.
+    is a guess that the report must say (a mode of the other clear parity is no rival).
     """
     gap = _q_distance(chosen, like) + math.log(2)
-    return [m for m in _followable(modes, W) if m is not chosen and _q_distance(m, like) <= gap]
+    return [m for m in _candidates(modes, W, like)
+            if m is not chosen and _q_distance(m, like) <= gap]
+
+
+def _mixed(m) -> bool:
+    from pncdolfinx.analysis.symmetry import parity_label
+
+    return parity_label(getattr(m, "parity", None)) == "mixed"
 
 
 def _line(data: dict, W0: float):
@@ -99,7 +139,19 @@ def _line(data: dict, W0: float):
 
 
 def _mode_dict(m) -> dict:
-    return {"W0": float(m.W.real), "Q": float(m.Q), "fraction": float(m.fraction)}
+    out = {"W0": float(m.W.real), "Q": float(m.Q), "fraction": float(m.fraction)}
+    if getattr(m, "parity", None) is not None:
+        out["parity"] = float(m.parity)
+    return out
+
+
+def _mode_text(m) -> str:
+    """``0.5266519 (Q 3.532e+05, odd -0.98)``: a mode for the progress messages."""
+    from pncdolfinx.analysis.symmetry import parity_label
+
+    p = getattr(m, "parity", None)
+    return f"{m.W.real:.7f} (Q {m.Q:.4g}" + (
+        f", {parity_label(p)} {p:+.2f})" if p is not None else ")")
 
 
 def _summary(data: dict, mode: dict | None, W: float, dofs: int, seconds: float,
@@ -176,7 +228,8 @@ def _shifts(done: dict) -> None:
             s["shift_linewidths"] = (s["dip"]["W0"] - base["W0"]) / _linewidth(base)
 
 
-def converge(cfg, opt, design, *, comm, outdir, models=MODELS, cache=None, progress=None,
+def converge(cfg, opt, design, *, comm, outdir, models=DEFAULT_MODELS, cache=None,
+             progress=None,
              n_points: int = 11, max_solves: int = 40, low_memory: bool = False,
              follow: dict | None = None) -> dict:
     """The optimized design's resonance on each model; ``converge.json`` in ``outdir``.
@@ -308,7 +361,7 @@ def probe_modes(cfg, opt, design, *, comm, outdir, model: str, modes=None, cache
         design: the optimized 0/1 design.
         comm: world communicator.
         outdir: :func:`converge`'s folder; ``converge.json`` must hold ``model``.
-        model: ``remeshed``, ``p3`` or ``h``.
+        model: a remeshed model (any of :data:`MODELS` but ``optimizer``).
         modes: ``[{"W0", "Q"}, ...]`` to probe; default: the model's ``cavity_modes``
             other than the one its sweep followed.
         cache: mesh cache folder.
@@ -404,10 +457,11 @@ def _sweep(model, cfg, opt, folder, say, n_points, max_solves, t0, like=None) ->
     mode = _cavity_mode(modes, W, like)
     if like is not None and mode is not None:
         for m in _rivals(modes, W, like, mode):
-            say(f"{folder.name}: cavity mode {m.W.real:.7f} (Q {m.Q:.4g}) is nearly as near "
-                f"the followed Q {like['Q']:.4g} as {mode.W.real:.7f} (Q {mode.Q:.4g}), the "
-                "one reported: a pair whose Q is not converged here (both in cavity_modes; "
-                "--probe solves T at the other)")
+            say(f"{folder.name}: cavity mode {_mode_text(m)} is nearly as near the followed "
+                f"Q {like['Q']:.4g} as {_mode_text(mode)}, the one reported: a pair whose Q "
+                "is not converged here (both in cavity_modes; --probe solves T at the other)"
+                + (": their parities are mixed, the mesh couples the pair"
+                   if _mixed(m) or _mixed(mode) else ""))
     if mode is not None:
         W0, gamma = mode.W.real, mode.W.real / mode.Q
         lo, hi = sweep_window(W, W0, gamma)
@@ -416,7 +470,7 @@ def _sweep(model, cfg, opt, folder, say, n_points, max_solves, t0, like=None) ->
     else:
         lo, hi, extra = W * (1 - 3e-4), W * (1 + 3e-4), [W]
     say(f"sweeping {lo:.7f} .. {hi:.7f} ({model.dofs} dofs)"
-        + (f": cavity mode at {mode.W.real:.7f}, Q {mode.Q:.4g}" if mode else ": no mode")
+        + (f": cavity mode {_mode_text(mode)}" if mode else ": no mode")
         + (f" (window clamped to W (1 -+ {100 * MAX_SPAN:g}%))"
            if mode and hi - lo < 12 * gamma else ""))
     sweep = Sweep(polarization=opt.polarization, W_min=lo, W_max=hi, n_points=n_points,

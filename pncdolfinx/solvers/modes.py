@@ -44,6 +44,9 @@ class Mode:
         Q: quality factor Re(omega) / (2 |Im(omega)|).
         fraction: share of the field energy int |u|^2 (physical region) in ``region``.
         u: the mode field, normalized to max |u| = 1 on the sampled physical region.
+        parity: overlap with its mirror image through the cavity
+            (:func:`pncdolfinx.analysis.symmetry.cavity_parity`: +1 even, -1 odd), or None
+            where the device has no such mirror or it was not computed.
     """
 
     omega: complex
@@ -51,11 +54,15 @@ class Mode:
     Q: float
     fraction: float
     u: object
+    parity: float | None = None
 
     def to_dict(self) -> dict:
         """JSON-ready summary (without the field)."""
-        return {"W_real": self.W.real, "W_imag": self.W.imag, "omega_real": self.omega.real,
-                "omega_imag": self.omega.imag, "Q": self.Q, "fraction": self.fraction}
+        out = {"W_real": self.W.real, "W_imag": self.W.imag, "omega_real": self.omega.real,
+               "omega_imag": self.omega.imag, "Q": self.Q, "fraction": self.fraction}
+        if self.parity is not None:
+            out["parity"] = float(self.parity)
+        return out
 
 
 def _energy(problem, u, groups) -> float:
