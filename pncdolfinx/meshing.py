@@ -220,6 +220,14 @@ def _box_side(bb, box) -> str | None:
     return None
 
 
+def _on_segment(bb, seg) -> bool:
+    """A straight curve with bounding box ``bb`` lies on the segment (its bounding box)."""
+    sx0, sx1 = sorted((seg.x0, seg.x1))
+    sy0, sy1 = sorted((seg.y0, seg.y1))
+    return (sx0 - _TOL <= bb[0] and bb[2] <= sx1 + _TOL and sy0 - _TOL <= bb[1]
+            and bb[3] <= sy1 + _TOL)
+
+
 def _classify_curves(layout: Layout, face_group: dict[int, str]) -> dict[str, list[int]]:
     import gmsh
 
@@ -231,10 +239,7 @@ def _classify_curves(layout: Layout, face_group: dict[int, str]) -> dict[str, li
         up, _ = gmsh.model.getAdjacencies(1, c)
         adjacent = [face_group[f] for f in up if f in face_group]
         for name, seg in layout.lines:
-            sx0, sx1 = sorted((seg.x0, seg.x1))
-            sy0, sy1 = sorted((seg.y0, seg.y1))
-            if (sx0 - _TOL <= bb[0] and bb[2] <= sx1 + _TOL and sy0 - _TOL <= bb[1]
-                    and bb[3] <= sy1 + _TOL):
+            if _on_segment(bb, seg):
                 groups[name].append(c)
         if len(adjacent) == 1:  # a boundary of the solid
             side = _box_side(bb, box)
@@ -440,13 +445,7 @@ def _x_twin_groups(layout: Layout, xm: float):
         bb = (2 * xm - x1, y0, 2 * xm - x0, y1)
         if dim == 2:
             return [next(n for n, rect in regions if _inside(bb, rect))]
-        out = []
-        for name, seg in layout.lines:
-            sx0, sx1 = sorted((seg.x0, seg.x1))
-            sy0, sy1 = sorted((seg.y0, seg.y1))
-            if (sx0 - _TOL <= bb[0] and bb[2] <= sx1 + _TOL and sy0 - _TOL <= bb[1]
-                    and bb[3] <= sy1 + _TOL):
-                out.append(name)
+        out = [name for name, seg in layout.lines if _on_segment(bb, seg)]
         swap = {"outer_left": "outer_right", "outer_right": "outer_left"}
         lines = {n for n, _ in layout.lines}
         return out + [swap.get(g, g) for g in groups if g not in lines]

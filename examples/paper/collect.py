@@ -162,6 +162,8 @@ def optimized(res: Path, fig: str, before: dict | None = None) -> tuple[dict, st
         return None
     paper = PAPER[fig]
     models = {**kept, **(json.loads(conv.read_text()) if conv.exists() else {})}
+    _shifts({m: s for m, s in models.items()  # (a model solved here beside an optimizer's
+             if m == "optimizer" or "shift_linewidths" not in s})  # model solved elsewhere)
     models = _by_model(models)
     numbers["models"] = models
     gens = numbers["generations"]
