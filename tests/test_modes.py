@@ -1,6 +1,7 @@
 """Complex-frequency cavity modes: symmetry, Q against spectral estimates, errors, CLI."""
 
 import json
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -185,3 +186,36 @@ def test_a_device_meshed_as_mirror_halves_has_exactly_even_and_odd_modes(mesh_ca
     assert b.W.real == pytest.approx(a.W.real, rel=1e-3)
     assert b.Q == pytest.approx(a.Q, rel=0.05)
     assert a.parity == pytest.approx(1.0, abs=1e-2)
+
+
+def test_pair_modes_script_gives_each_models_modes_with_their_parity(tmp_path, mesh_cache,
+                                                                     capsys):
+    """examples/paper/pair_modes.py: the modes of a committed design on the models named,
+    each with its parity (exact on the mirror-half mesh); bad input is one clear line."""
+    import importlib.util
+
+    from conftest import ROOT, tiny_optimize_toml
+
+    spec = importlib.util.spec_from_file_location(
+        "pair_modes", ROOT / "examples" / "paper" / "pair_modes.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    cfg = tmp_path / "t.toml"
+    cfg.write_text(tiny_optimize_toml(6, "W = 0.596\nN = 6\n"))
+    design = tmp_path / "d.txt"
+    design.write_text("\n".join(["111111"] * 6) + "\n")
+    args = [str(cfg), str(design), "--cache", str(mesh_cache), "--nev", "3"]
+    assert script.main([*args, "remeshed_sym", "optimizer"]) == 0
+    out = capsys.readouterr().out
+    assert out.count(" dofs, ") == 2
+    assert out.index("remeshed_sym (") < out.index("optimizer (")
+    sym = out.split("optimizer (")[0]
+    values = [float(v) for v in re.findall(r"(?:even|odd) ([+-]\d\.\d{4})", sym)]
+    assert len(values) >= 3 and all(abs(abs(v) - 1) < 1e-4 for v in values)
+    assert re.search(r"W0 0\.59\d{5}  Q \S+  \d+% in the cavity, even \+1\.0000", sym)
+    with pytest.raises(SystemExit):
+        script.main([*args, "p4"])
+    assert "unknown model(s) p4" in capsys.readouterr().err
+    assert script.main([str(tmp_path / "none.toml"), str(design), "remeshed"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error:") and "none.toml" in err and "Traceback" not in err
