@@ -229,9 +229,8 @@ def _shifts(done: dict) -> None:
 
 
 def converge(cfg, opt, design, *, comm, outdir, models=DEFAULT_MODELS, cache=None,
-             progress=None,
-             n_points: int = 11, max_solves: int = 40, low_memory: bool = False,
-             follow: dict | None = None) -> dict:
+             progress=None, n_points: int = 11, max_solves: int = 40,
+             low_memory: bool = False, follow: dict | None = None) -> dict:
     """The optimized design's resonance on each model; ``converge.json`` in ``outdir``.
 
     Args:
