@@ -56,8 +56,8 @@ PARITY_CLEAR = 0.8
 def cavity_mirror(layout, tol: float = 1e-9) -> float | None:
     """The mirror line x = c through the first cavity's centre, if the device has one.
 
-    The drop filter, the raising filters and the T-splitter are their own image under the
-    mirror x -> 2c - x through the cavity (the guide runs across it): the eigenproblem of
+    The drop filter and the raising filter between open guides are their own image under
+    the mirror x -> 2c - x through the cavity (the guide runs across it): the eigenproblem of
     such a device (PML included, no source) splits into modes even and odd under it, and
     a near-degenerate pair of a square-symmetric cavity (the guide splits its E doublet)
     is one of each. None when the layout (box, crystal, inclusions, strips, cavities and
@@ -132,15 +132,13 @@ def parity_label(p: float | None) -> str | None:
     return "mixed"
 
 
-def with_parity(modes, layout, polarization: str, *, design=None, piece=None) -> list:
+def with_parity(modes, layout, polarization: str, *, piece=None) -> list:
     """The modes with their :func:`cavity_parity` (unchanged where the device has no mirror).
 
     Args:
         modes: :class:`~pncdolfinx.solvers.modes.Mode` list with fields.
         layout: the device's layout (its first cavity is sampled).
         polarization: ``"sh"`` or ``"inplane"``.
-        design: the cavity's design when the layout's is a placeholder (the optimizer's
-            glued model).
         piece: index of the field piece that holds the cavity (the glued model's field
             is ``(exterior, cavity)``); None: the field itself.
     """
@@ -150,13 +148,11 @@ def with_parity(modes, layout, polarization: str, *, design=None, piece=None) ->
     if c is None:
         return list(modes)
     cell = layout.cavities[0]
-    if design is not None and not np.array_equal(np.asarray(design), np.asarray(design)[:, ::-1]):
-        return list(modes)
     out = []
     for m in modes:
         if m.u is None:
             out.append(m)
             continue
         u = m.u if piece is None else m.u[piece]
-        out.append(replace(m, parity=cavity_parity(u, cell, polarization, c, design)))
+        out.append(replace(m, parity=cavity_parity(u, cell, polarization, c)))
     return out

@@ -553,10 +553,10 @@ class GluedDevice:
             fc = dolfinx.fem.Function(self.V_c, name="mode")
             fc.x.array[:] = u_c / peak
             modes.append(make_mode(omega, e_cav / total if total > 0 else 0.0, (f, fc)))
-        cfg = self.ev.cfg
+        cfg = self.ev.cfg  # (the layout's cell holds the design: its solid pixels are sampled)
         layout = device_layout(replace(cfg, cavity=replace(cfg.cavity, design=self.design)))
-        return rank_modes(with_parity(modes, layout, self.ev.polarization, design=self.design,
-                                      piece=1), W_target, window)
+        return rank_modes(with_parity(modes, layout, self.ev.polarization, piece=1),
+                          W_target, window)
 
     def evaluate(self, W: float) -> dict[str, float]:
         """The same quantities as :meth:`pncdolfinx.spectrum.DeviceModel.evaluate`."""
