@@ -170,6 +170,7 @@ def test_pnc_mode_and_plot(tmp_path, mesh_cache):
     assert main(["plot", str(tmp_path / "nothing")]) == 2
 
 
+@pytest.mark.slow
 def test_a_device_meshed_as_mirror_halves_has_exactly_even_and_odd_modes(mesh_cache):
     """[resolution] mirror: the cavity's parity is +-1 to round-off (a gmsh mesh of the
     whole device only approximates it), and the modes are those of the whole mesh within
@@ -188,6 +189,7 @@ def test_a_device_meshed_as_mirror_halves_has_exactly_even_and_odd_modes(mesh_ca
     assert a.parity == pytest.approx(1.0, abs=1e-2)
 
 
+@pytest.mark.slow
 def test_pair_modes_script_gives_each_models_modes_with_their_parity(tmp_path, mesh_cache,
                                                                      capsys):
     """examples/paper/pair_modes.py: the modes of a committed design on the models named,
