@@ -67,6 +67,9 @@ def test_cavity_modes_belong_to_irreducible_representations(defect_mesh, pol, W,
     p = cavity_parity(mode.u, lay.cavities[0], pol, c)
     assert p == pytest.approx(expected["mirror_x"], abs=1e-4)
     assert parity_label(p) == ("even" if expected["mirror_x"] > 0 else "odd")
+    far = replace(lay.cavities[0], x0=40.0)  # a cell outside the mesh: an error, not "mixed"
+    with pytest.raises(RuntimeError, match="lies in the field's mesh"):
+        cavity_parity(mode.u, far, pol, 40.5)
 
 
 def small_filter():

@@ -29,6 +29,14 @@ def mirror_overlap(u, points, matrix, polarization: str, centre=(0.0, 0.0)) -> f
         polarization: ``"sh"`` (scalars are invariant) or ``"inplane"`` (vectors rotate).
         centre: the mirror's fixed point.
     """
+    return _overlap(u, points, matrix, polarization, centre)[0]
+
+
+def _overlap(u, points, matrix, polarization: str, centre) -> tuple[float, int]:
+    """:func:`mirror_overlap` and the number of points it used.
+
+    The overlap is 0 where no point and its image are both in the mesh.
+    """
     from pncdolfinx.solvers.sampling import sample
 
     c = np.asarray(centre, dtype=float)
@@ -40,7 +48,8 @@ def mirror_overlap(u, points, matrix, polarization: str, centre=(0.0, 0.0)) -> f
     if polarization == "inplane":
         vg = vg @ matrix.T  # (g u)(x) = g u(g^-1 x) and g^-1 = g for a mirror
     den = np.sum(np.abs(v[both]) ** 2)
-    return float(np.real(np.sum(np.conj(v[both]) * vg[both]) / den)) if den > 0 else 0.0
+    value = float(np.real(np.sum(np.conj(v[both]) * vg[both]) / den)) if den > 0 else 0.0
+    return value, int(np.count_nonzero(both))
 
 
 def symmetry_characters(u, points, polarization: str, centre=(0.0, 0.0)) -> dict[str, float]:
@@ -117,8 +126,12 @@ def cavity_parity(u, cell, polarization: str, centre_x: float, design=None) -> f
     X, Y = np.meshgrid(rect.x0 + t, rect.y0 + t)
     solid = np.kron(d, np.ones((2, 2), dtype=d.dtype)).astype(bool)  # [row (y), col (x)]
     pts = np.column_stack([X[solid], Y[solid]])
-    return mirror_overlap(u, pts, MIRRORS["mirror_x"], polarization,
-                          centre=(centre_x, rect.center[1]))
+    value, used = _overlap(u, pts, MIRRORS["mirror_x"], polarization,
+                           (centre_x, rect.center[1]))
+    if used == 0:  # (a 0 would read as a mixed pair)
+        raise RuntimeError(f"cavity_parity: none of the {len(pts)} points in the solid pixels "
+                           f"of {cell.name} {rect} lies in the field's mesh")
+    return value
 
 
 def parity_label(p: float | None) -> str | None:
