@@ -389,8 +389,7 @@ def mirror_line_x(layout: Layout, resolution: Resolution) -> float | None:
     exterior and cavity cell): those are meshed whole. A MeshingError when the device has
     no such mirror, or is meshed about a horizontal one (the T-splitter).
     """
-    if not getattr(resolution, "mirror", False) or not layout.cavities or \
-            layout.boundary_segments:
+    if not resolution.mirror or not layout.cavities or layout.boundary_segments:
         return None
     from pncdolfinx.analysis.symmetry import cavity_mirror
 
@@ -439,6 +438,8 @@ def _x_twin_groups(layout: Layout, xm: float):
     (holes, pixels, cavity boundary) kept.
     """
     regions = layout.regions()
+    swap = {"outer_left": "outer_right", "outer_right": "outer_left"}
+    lines = {n for n, _ in layout.lines}
 
     def place(dim: int, entity: int, groups: list[str]) -> list[str]:
         x0, y0, x1, y1 = _bbox(dim, entity)
@@ -446,8 +447,6 @@ def _x_twin_groups(layout: Layout, xm: float):
         if dim == 2:
             return [next(n for n, rect in regions if _inside(bb, rect))]
         out = [name for name, seg in layout.lines if _on_segment(bb, seg)]
-        swap = {"outer_left": "outer_right", "outer_right": "outer_left"}
-        lines = {n for n, _ in layout.lines}
         return out + [swap.get(g, g) for g in groups if g not in lines]
 
     return place

@@ -13,6 +13,7 @@ for an SH model on 2 ranks (the optimizer's model on one rank).
 """
 
 import argparse
+import os
 import sys
 import time
 
@@ -47,8 +48,6 @@ def main(argv=None) -> int:
             print("error: the optimizer's model runs on one rank: run it without mpiexec",
                   file=sys.stderr)
         return 2
-    import os
-
     cache = args.cache or os.environ.get("PNC_MESH_CACHE")
     try:
         cfg, opt = load_config(args.config), load_study(args.config, "optimize")

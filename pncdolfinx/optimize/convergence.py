@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pncdolfinx.analysis.symmetry import parity_label
 from pncdolfinx.atomic import write_json
 
 __all__ = ["DEFAULT_MODELS", "MODELS", "converge", "optimizer_model", "refined"]
@@ -96,8 +97,6 @@ def _candidates(modes, W: float, like: dict) -> list:
     All of :func:`_followable` when like's parity is mixed or unknown, or when no mode of
     this model has that parity clearly (its mesh mixes the pair): then Q alone decides.
     """
-    from pncdolfinx.analysis.symmetry import parity_label
-
     near = _followable(modes, W)
     label = parity_label(like.get("parity"))
     if label not in ("even", "odd"):
@@ -124,8 +123,6 @@ def _rivals(modes, W: float, like: dict, chosen) -> list:
 
 
 def _mixed(m) -> bool:
-    from pncdolfinx.analysis.symmetry import parity_label
-
     return parity_label(getattr(m, "parity", None)) == "mixed"
 
 
@@ -147,8 +144,6 @@ def _mode_dict(m) -> dict:
 
 def _mode_text(m) -> str:
     """``0.5266519 (Q 3.532e+05, odd -0.98)``: a mode for the progress messages."""
-    from pncdolfinx.analysis.symmetry import parity_label
-
     p = getattr(m, "parity", None)
     return f"{m.W.real:.7f} (Q {m.Q:.4g}" + (
         f", {parity_label(p)} {p:+.2f})" if p is not None else ")")
