@@ -224,3 +224,30 @@ def test_pair_modes_script_gives_each_models_modes_with_their_parity(tmp_path, m
     assert script.main([str(tmp_path / "none.toml"), str(design), "remeshed"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error:") and "none.toml" in err and "Traceback" not in err
+
+
+def test_mirror_models_of_a_device_without_the_mirror_are_one_line(tmp_path, capsys):
+    """pair_modes.py and converge.py refuse a *_sym model of a lopsided device before any
+    work: one line naming the config, the model and the missing mirror, no output."""
+    import importlib.util
+
+    from conftest import ROOT, tiny_optimize_toml
+
+    cfg = tmp_path / "t.toml"
+    cfg.write_text(tiny_optimize_toml(6, "W = 0.596\nN = 6\n").replace("left = 2", "left = 3"))
+    design = tmp_path / "d.txt"
+    design.write_text("\n".join(["111111"] * 6) + "\n")
+    for name in ("pair_modes", "converge"):
+        spec = importlib.util.spec_from_file_location(
+            name, ROOT / "examples" / "paper" / f"{name}.py")
+        script = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(script)
+        res = tmp_path / "res"
+        args = ([str(cfg), str(design), "remeshed", "h_sym"] if name == "pair_modes" else
+                [str(cfg), str(res), "--models", "remeshed,h_sym", "--design", str(design)])
+        assert script.main(args) == 2
+        out = capsys.readouterr()
+        (line,) = out.err.strip().splitlines()
+        assert line.startswith(f"error: {cfg}: --models h_sym: ")
+        assert "own mirror image about the vertical line" in line
+        assert " dofs" not in out.out and not res.exists()

@@ -42,6 +42,7 @@ def main(argv=None) -> int:
         DEFAULT_MODELS,
         MODELS,
         converge,
+        mirror_problem,
         probe_modes,
         refresh,
     )
@@ -108,6 +109,11 @@ def main(argv=None) -> int:
     bad = [m for m in models if m not in MODELS]
     if bad:
         p.error(f"unknown model(s) {', '.join(bad)}: choose from {', '.join(MODELS)}")
+    why = mirror_problem(cfg, design, models) if design is not None else None
+    if why:  # (every rank: the same config)
+        if comm.rank == 0:
+            print(f"error: {args.config}: {why}", file=sys.stderr)
+        return 2
     if "optimizer" in models and opt.evaluator == "full":  # (every rank: the same config)
         if comm.rank == 0:
             print(f"error: {args.config}: [optimize] evaluator = \"full\" has no optimizer's "

@@ -26,7 +26,7 @@ def main(argv=None) -> int:
 
     from pncdolfinx.analysis.symmetry import parity_label
     from pncdolfinx.config import ConfigError, load_config, load_study, parse_design
-    from pncdolfinx.optimize.convergence import MODELS, optimizer_model, refined
+    from pncdolfinx.optimize.convergence import MODELS, mirror_problem, optimizer_model, refined
     from pncdolfinx.optimize.evaluate import with_design
     from pncdolfinx.params import ParameterError
     from pncdolfinx.spectrum import DeviceModel
@@ -55,6 +55,11 @@ def main(argv=None) -> int:
     except (ConfigError, ParameterError) as e:
         if comm.rank == 0:
             print(f"error: {e}", file=sys.stderr)
+        return 2
+    why = mirror_problem(cfg, design, args.models)
+    if why:  # (every rank: the same config)
+        if comm.rank == 0:
+            print(f"error: {args.config}: {why}", file=sys.stderr)
         return 2
     W = args.W if args.W is not None else opt.W
     for name in args.models:

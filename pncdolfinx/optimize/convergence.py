@@ -32,7 +32,8 @@ import numpy as np
 from pncdolfinx.analysis.symmetry import parity_label
 from pncdolfinx.atomic import write_json
 
-__all__ = ["DEFAULT_MODELS", "MODELS", "converge", "optimizer_model", "refined"]
+__all__ = ["DEFAULT_MODELS", "MODELS", "converge", "mirror_problem", "optimizer_model",
+           "refined"]
 
 MODELS = ("optimizer", "remeshed", "p3", "h", "remeshed_sym", "p3_sym", "h_sym")
 
@@ -59,6 +60,25 @@ def refined(cfg, model: str):
             res, h_bulk=res.h_bulk / math.sqrt(2),
             ligament_elements=max(3, res.ligament_elements + 1), h_cavity=h_cav))
     raise ValueError(f"unknown model {model!r}: choose from {', '.join(MODELS)}")
+
+
+def mirror_problem(cfg, design, models) -> str | None:
+    """Why the ``*_sym`` of ``models`` cannot be meshed for this design's device, or None.
+
+    Asked before any work (every rank sees the same config): a device without the mirror
+    through its cavity (or the T-splitter) is one line, not a traceback from the mesher.
+    """
+    from pncdolfinx.geometry.devices import device_layout
+    from pncdolfinx.meshing import MeshingError, mirror_line_x
+    from pncdolfinx.optimize.evaluate import with_design
+
+    for name in (m for m in models if m.endswith(SYM)):
+        c = refined(with_design(cfg, design), name)
+        try:
+            mirror_line_x(device_layout(c), c.resolution)
+        except MeshingError as e:
+            return f"--models {name}: {e}"
+    return None
 
 
 def _cavity_mode(modes, W: float, like: dict | None = None):
