@@ -29,7 +29,7 @@ import numpy as np
 
 from pncdolfinx import _stack  # noqa: F401  (must precede dolfinx)
 from pncdolfinx.atomic import write_file, write_json
-from pncdolfinx.geometry.layouts import OUTER_SIDES, Layout, Rect, Segment
+from pncdolfinx.geometry.layouts import CAVITY_CELL, OUTER_SIDES, Layout, Rect, Segment
 from pncdolfinx.params import Resolution
 
 __all__ = [
@@ -385,11 +385,14 @@ def mirror_line_x(layout: Layout, resolution: Resolution) -> float | None:
 
     The mirror through the cavity (:func:`pncdolfinx.analysis.symmetry.cavity_mirror`).
     None without ``mirror``, and for what has no cavity to mirror (the reference device)
-    or whose cavity boundary is fixed segment by segment (the condensed evaluator's
-    exterior and cavity cell): those are meshed whole. A MeshingError when the device has
-    no such mirror, or is meshed about a horizontal one (the T-splitter).
+    or is a lone cavity cell (the condensed evaluator's gmsh cavity): those are meshed
+    whole. The condensed evaluator's exterior (``boundary_segments`` fixed along the
+    cell's sides) is mirrored too, the cell's top and bottom sides split at its centre
+    into n/2 segments each, so that the pixel mesh (itself mirror symmetric) still
+    conforms node for node. A MeshingError when the device has no such mirror, is meshed
+    about a horizontal one (the T-splitter), or has an odd number of boundary segments.
     """
-    if not resolution.mirror or not layout.cavities or layout.boundary_segments:
+    if not resolution.mirror or not layout.cavities or layout.name == CAVITY_CELL:
         return None
     from pncdolfinx.analysis.symmetry import cavity_mirror
 
@@ -402,6 +405,10 @@ def mirror_line_x(layout: Layout, resolution: Resolution) -> float | None:
         raise MeshingError(f"{layout.name}: [resolution] mirror = true needs a device that "
                            "is its own mirror image about the vertical line through its "
                            "cavity (box, crystal, guides and the cavity's design)")
+    if layout.boundary_segments % 2:
+        raise MeshingError(f"{layout.name}: [resolution] mirror = true splits the cavity "
+                           f"cell's sides at their middle: its {layout.boundary_segments} "
+                           "boundary segments a side must be an even number")
     return c
 
 

@@ -1,5 +1,6 @@
 """Complex-frequency cavity modes: symmetry, Q against spectral estimates, errors, CLI."""
 
+import itertools
 import json
 import re
 from dataclasses import replace
@@ -210,14 +211,15 @@ def test_pair_modes_script_gives_each_models_modes_with_their_parity(tmp_path, m
     design = tmp_path / "d.txt"
     design.write_text("\n".join(["111111"] * 6) + "\n")
     args = [str(cfg), str(design), "--cache", str(mesh_cache), "--nev", "3"]
-    assert script.main([*args, "remeshed_sym", "optimizer"]) == 0
+    assert script.main([*args, "remeshed_sym", "optimizer", "optimizer_sym"]) == 0
     out = capsys.readouterr().out
-    assert out.count(" dofs, ") == 2
-    assert out.index("remeshed_sym (") < out.index("optimizer (")
-    sym = out.split("optimizer (")[0]
-    values = [float(v) for v in re.findall(r"(?:even|odd) ([+-]\d\.\d{4})", sym)]
-    assert len(values) >= 3 and all(abs(abs(v) - 1) < 1e-4 for v in values)
-    assert re.search(r"W0 0\.59\d{5}  Q \S+  \d+% in the cavity, even \+1\.0000", sym)
+    assert out.count(" dofs, ") == 3
+    assert out.index("remeshed_sym (") < out.index("optimizer (") < out.index("optimizer_sym (")
+    # the mirror-half models (the optimizer's: its exterior) have exactly even or odd modes
+    for sym in (out.split("optimizer (")[0], out.split("optimizer_sym (")[1]):
+        values = [float(v) for v in re.findall(r"(?:even|odd) ([+-]\d\.\d{4})", sym)]
+        assert len(values) >= 3 and all(abs(abs(v) - 1) < 1e-4 for v in values)
+        assert re.search(r"W0 0\.59\d{5}  Q \S+  \d+% in the cavity, even \+1\.0000", sym)
     with pytest.raises(SystemExit):
         script.main([*args, "p4"])
     assert "unknown model(s) p4" in capsys.readouterr().err
@@ -237,17 +239,17 @@ def test_mirror_models_of_a_device_without_the_mirror_are_one_line(tmp_path, cap
     cfg.write_text(tiny_optimize_toml(6, "W = 0.596\nN = 6\n").replace("left = 2", "left = 3"))
     design = tmp_path / "d.txt"
     design.write_text("\n".join(["111111"] * 6) + "\n")
-    for name in ("pair_modes", "converge"):
+    for name, model in itertools.product(("pair_modes", "converge"), ("h_sym", "optimizer_sym")):
         spec = importlib.util.spec_from_file_location(
             name, ROOT / "examples" / "paper" / f"{name}.py")
         script = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(script)
         res = tmp_path / "res"
-        args = ([str(cfg), str(design), "remeshed", "h_sym"] if name == "pair_modes" else
-                [str(cfg), str(res), "--models", "remeshed,h_sym", "--design", str(design)])
+        args = ([str(cfg), str(design), "remeshed", model] if name == "pair_modes" else
+                [str(cfg), str(res), "--models", f"remeshed,{model}", "--design", str(design)])
         assert script.main(args) == 2
         out = capsys.readouterr()
         (line,) = out.err.strip().splitlines()
-        assert line.startswith(f"error: {cfg}: --models h_sym: ")
+        assert line.startswith(f"error: {cfg}: --models {model}: ")
         assert "own mirror image about the vertical line" in line
         assert " dofs" not in out.out and not res.exists()

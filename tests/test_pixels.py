@@ -144,6 +144,39 @@ def test_pixel_evaluator_equals_the_glued_solve(pol, mesh_cache):
         assert res.seconds["phi_out"] == pytest.approx(phi_out, rel=1e-10)
 
 
+@pytest.mark.parametrize("pol", ["sh", "inplane"])
+def test_a_mirrored_exterior_solves_the_gamma_system_by_halves(pol, mesh_cache):
+    """[resolution] mirror: the exterior meshed as two mirror halves about the cavity. The
+    pixel evaluator then solves a symmetric design's Gamma system as its even and odd
+    halves, and still equals the direct solve of the exterior glued to the pixel mesh;
+    an asymmetric design is solved whole, to the same agreement; the glued device's
+    cavity modes are exactly even or odd."""
+    from scipy.spatial import cKDTree
+
+    from pncdolfinx.optimize.convergence import mirrored
+
+    ev = PixelEvaluator(mirrored(tiny_filter(6)), pol, W[pol], grid=12, cache=mesh_cache)
+    assert sum(ev._split.sizes()) == len(ev.gamma)
+    x = ev.ext.dm.mesh.geometry.x[:, :2]
+    xm = ev.cell.rect.center[0]
+    dist, _ = cKDTree(x).query(np.column_stack([2 * xm - x[:, 0], x[:, 1]]))
+    assert dist.max() < 1e-12  # the exterior mesh is its own mirror image
+    for d in [*random_feasible_designs(6, 2, seed=3), np.ones((6, 6), dtype=np.int8)]:
+        f = ev.prepare(d)[0]
+        E, phi_out = ev.glued_solve(f)
+        res = ev.evaluate(f)
+        assert res.E == pytest.approx(E, rel=1e-9)
+        assert res.seconds["phi_out"] == pytest.approx(phi_out, rel=1e-9)
+    lopsided = np.ones((6, 6), dtype=np.int8)
+    lopsided[0, 0] = 0  # not its own mirror image: the whole Gamma system
+    assert not ev._mirror_symmetric(*(2 * [ev.weights(lopsided)]))
+    assert ev._solve(lopsided, "lopsided").E == pytest.approx(ev.glued_solve(lopsided)[0],
+                                                              rel=1e-9)
+    for m in ev.glued_device(np.ones((6, 6), dtype=np.int8)).modes(W[pol], nev=3,
+                                                                    window=0.1):
+        assert abs(m.parity) == pytest.approx(1.0, abs=1e-5), m
+
+
 @pytest.mark.parametrize("kind", ["pixel", "condensed"])
 def test_an_evaluator_without_its_condensation_glues_the_same_device(kind, mesh_cache):
     """condense=False (converge.py's optimizer's model): no condensation computed or read,

@@ -129,10 +129,10 @@ def test_convergence_of_a_design_over_models(tmp_path):
     opt = Optimization(W=0.596, N=6, refine_generations=0)
     solid = np.ones((6, 6), dtype=np.int8)
     said = []
-    out = converge(cfg, opt, solid, comm=MPI.COMM_WORLD, outdir=tmp_path,
-                   models=("optimizer", "remeshed", "p3"), cache=tmp_path / "c",
-                   progress=said.append, max_solves=24)
-    assert list(out) == ["optimizer", "remeshed", "p3"]
+    models = ("optimizer", "remeshed", "p3", "optimizer_sym")
+    out = converge(cfg, opt, solid, comm=MPI.COMM_WORLD, outdir=tmp_path, models=models,
+                   cache=tmp_path / "c", progress=said.append, max_solves=24)
+    assert list(out) == list(models)
     for s in out.values():
         dip, mode = s["dip"], s["mode"]
         assert dip["W0"] == pytest.approx(mode["W0"], rel=5 / mode["Q"])
@@ -140,12 +140,16 @@ def test_convergence_of_a_design_over_models(tmp_path):
         assert abs(dip["W0"] / out["optimizer"]["dip"]["W0"] - 1) < 2e-3
     assert out["optimizer"]["shift_linewidths"] == 0.0
     assert out["p3"]["dofs"] > out["remeshed"]["dofs"]
+    # the optimizer's model with its exterior meshed as mirror halves: the same mode, even
+    # exactly (the whole exterior's is even to the mesh's asymmetry)
+    assert out["optimizer_sym"]["mode"]["parity"] == pytest.approx(1.0, abs=1e-6)
+    assert out["optimizer"]["mode"]["parity"] == pytest.approx(1.0, abs=1e-2)
+    assert "shift_linewidths" in out["optimizer_sym"]
     assert (tmp_path / "field.png").exists() and (tmp_path / "field_fe.png").exists()
     assert json.loads((tmp_path / "converge.json").read_text()) == out
     said.clear()
-    again = converge(cfg, opt, solid, comm=MPI.COMM_WORLD, outdir=tmp_path,
-                     models=("optimizer", "remeshed", "p3"), cache=tmp_path / "c",
-                     progress=said.append)
+    again = converge(cfg, opt, solid, comm=MPI.COMM_WORLD, outdir=tmp_path, models=models,
+                     cache=tmp_path / "c", progress=said.append)
     assert again == out and all("done before" in m for m in said)
 
 

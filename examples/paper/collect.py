@@ -45,6 +45,8 @@ PAPER = {
 MODEL_NAMES = {"optimizer": "optimizer's model (pixel cavity glued to the exterior)",
                "remeshed": "remeshed device, P2", "p3": "remeshed device, P3",
                "h": "finer mesh, P2 (h/sqrt 2, h/2 in the cavity)",
+               "optimizer_sym": "optimizer's model, mirror halves (its exterior meshed about "
+                                "the cavity)",
                "remeshed_sym": "remeshed device, P2, mirror halves (meshed about the cavity)",
                "p3_sym": "remeshed device, P3, mirror halves",
                "h_sym": "finer mesh, P2, mirror halves"}

@@ -13,10 +13,11 @@ RESULTS/converge/<model>/probes.json. A committed design solved on the refined m
 alone (``--design``, no optimizer's model in converge.json) follows the cavity mode
 nearest the target, unless ``--follow W0,Q`` names its documented mode (numbers.json:
 the case's ``optimizer`` ``mode``): of a near-degenerate pair, the same one. The models
-``remeshed_sym``, ``p3_sym`` and ``h_sym`` (asked for by name) mesh the device as two
-mirror halves about the cavity: their modes are exactly even or odd, so a pair is not
-mixed by the mesh, and ``--follow W0,Q,odd`` (or the optimizer's model's mode, which
-records its parity) picks the member of that parity.
+``optimizer_sym``, ``remeshed_sym``, ``p3_sym`` and ``h_sym`` (asked for by name) mesh the
+device (the optimizer's model: its exterior) as two mirror halves about the cavity: their
+modes are exactly even or odd, so a pair is not mixed by the mesh, and
+``--follow W0,Q,odd`` (or the optimizer's model's mode, which records its parity) picks
+the member of that parity.
 
     mpiexec -n 2 .venv/bin/python examples/paper/converge.py CONFIG RESULTS [--models ...]
 
@@ -40,6 +41,7 @@ def main(argv=None) -> int:
     from pncdolfinx.config import ConfigError, load_config, load_study, parse_design
     from pncdolfinx.optimize.convergence import (
         DEFAULT_MODELS,
+        GLUED,
         MODELS,
         converge,
         mirror_problem,
@@ -114,19 +116,21 @@ def main(argv=None) -> int:
         if comm.rank == 0:
             print(f"error: {args.config}: {why}", file=sys.stderr)
         return 2
-    if "optimizer" in models and opt.evaluator == "full":  # (every rank: the same config)
+    glued = [m for m in models if m in GLUED]
+    if glued and opt.evaluator == "full":  # (every rank: the same config)
         if comm.rank == 0:
             print(f"error: {args.config}: [optimize] evaluator = \"full\" has no optimizer's "
                   "model to glue a design to (converge.py needs the pixel or condensed "
-                  "evaluator's exterior): leave out --models optimizer", file=sys.stderr)
+                  f"evaluator's exterior): leave out --models {','.join(glued)}",
+                  file=sys.stderr)
         return 2
-    if models == ["optimizer"] and comm.size > 1:
+    if models == glued and comm.size > 1:
         # the optimizer's model is solved on rank 0 alone; on its own, under mpiexec, the
         # ranks then left PETSc in different states and hung in its clean-up at exit,
         # after the results were written (with a remeshed model after it they do not)
         if comm.rank == 0:
-            print("error: --models optimizer runs on one rank (rank 0 does all its work): "
-                  "run it without mpiexec, or together with a remeshed model",
+            print(f"error: --models {','.join(glued)} runs on one rank (rank 0 does all its "
+                  "work): run it without mpiexec, or together with a remeshed model",
                   file=sys.stderr)
         return 2
     cache = args.cache or os.environ.get("PNC_MESH_CACHE")
@@ -147,7 +151,7 @@ def main(argv=None) -> int:
                     models=models, cache=cache, progress=say, max_solves=args.max_solves,
                     low_memory=args.low_memory, follow=follow)
     for name in models if args.probe else ():
-        if name == "optimizer":
+        if name in GLUED:
             continue  # (its sweep follows the pair on the optimizer's model)
         if comm.rank == 0:
             say(f"{name}: T at the cavity modes its sweep did not follow")

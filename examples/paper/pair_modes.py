@@ -9,7 +9,7 @@ for an SH model on 2 ranks (the optimizer's model on one rank).
 
     mpiexec -n 2 .venv/bin/python examples/paper/pair_modes.py examples/paper/fig07_h3.toml \
         docs/figures/paper/fig07_h3-design.txt remeshed remeshed_sym h h_sym
-    .venv/bin/python examples/paper/pair_modes.py CONFIG DESIGN optimizer
+    .venv/bin/python examples/paper/pair_modes.py CONFIG DESIGN optimizer optimizer_sym
 """
 
 import argparse
@@ -26,7 +26,14 @@ def main(argv=None) -> int:
 
     from pncdolfinx.analysis.symmetry import parity_label
     from pncdolfinx.config import ConfigError, load_config, load_study, parse_design
-    from pncdolfinx.optimize.convergence import MODELS, mirror_problem, optimizer_model, refined
+    from pncdolfinx.optimize.convergence import (
+        GLUED,
+        MODELS,
+        mirror_problem,
+        mirrored,
+        optimizer_model,
+        refined,
+    )
     from pncdolfinx.optimize.evaluate import with_design
     from pncdolfinx.params import ParameterError
     from pncdolfinx.spectrum import DeviceModel
@@ -43,10 +50,11 @@ def main(argv=None) -> int:
     bad = [m for m in args.models if m not in MODELS]
     if bad:
         p.error(f"unknown model(s) {', '.join(bad)}: choose from {', '.join(MODELS)}")
-    if "optimizer" in args.models and comm.size > 1:
+    glued = [m for m in args.models if m in GLUED]
+    if glued and comm.size > 1:
         if comm.rank == 0:
-            print("error: the optimizer's model runs on one rank: run it without mpiexec",
-                  file=sys.stderr)
+            print(f"error: the optimizer's model ({', '.join(glued)}) runs on one rank: run "
+                  "it without mpiexec", file=sys.stderr)
         return 2
     cache = args.cache or os.environ.get("PNC_MESH_CACHE")
     try:
@@ -64,8 +72,9 @@ def main(argv=None) -> int:
     W = args.W if args.W is not None else opt.W
     for name in args.models:
         t0 = time.perf_counter()
-        if name == "optimizer":
-            model = optimizer_model(cfg, opt, design, cache=cache)
+        if name in GLUED:
+            model = optimizer_model(mirrored(cfg) if name != "optimizer" else cfg, opt,
+                                    design, cache=cache)
         else:
             model = DeviceModel(refined(with_design(cfg, design), name), opt.polarization,
                                 comm=comm, cache=cache, reference=False)

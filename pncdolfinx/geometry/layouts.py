@@ -36,6 +36,7 @@ from pncdolfinx.params import Cavity, DeviceConfig, Lattice, Ports, Waveguide
 from pncdolfinx.validation import ParameterError
 
 __all__ = [
+    "CAVITY_CELL",
     "Block",
     "CavityCell",
     "GeometryError",
@@ -752,10 +753,14 @@ def line_positions(ports: Ports, n_cols: float, device: str) -> tuple[float, flo
     return ports.source_x, ports.gamma_in_x, x_out
 
 
+#: The name of :func:`cavity_cell_alone`'s layouts (meshed whole, never as mirror halves).
+CAVITY_CELL = "cavity_cell"
+
+
 def cavity_cell_alone(cell: CavityCell, segments: int) -> Layout:
     """The cavity cell by itself, its sides split into ``segments`` equal parts."""
     r = cell.rect
-    return Layout("cavity_cell", r, r, (), cavities=(cell,), boundary_segments=segments)
+    return Layout(CAVITY_CELL, r, r, (), cavities=(cell,), boundary_segments=segments)
 
 
 def point_defect(lattice: Lattice, cavity: Cavity, *, n_cells: int = 3, pml: int = 2,

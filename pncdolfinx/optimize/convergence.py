@@ -12,10 +12,11 @@ optimizer's model in linewidths; the field at the optimizer's model's dip goes t
 - ``p3``: the same mesh with cubic elements (p-refinement);
 - ``h``: P2 on a finer mesh (h_bulk / sqrt 2, 3 elements across the ligaments, h/2 in the
   cavity);
-- ``remeshed_sym``, ``p3_sym``, ``h_sym``: the same three meshed as two mirror halves
-  about the vertical line through the cavity (``[resolution] mirror``), so that the
-  modes are exactly even or odd: a near-degenerate pair of the cavity (one of each) is
-  not mixed by the mesh, and each member's Q can converge.
+- ``optimizer_sym``, ``remeshed_sym``, ``p3_sym``, ``h_sym``: the same four meshed as two
+  mirror halves about the vertical line through the cavity (``[resolution] mirror``; the
+  optimizer's pixel mesh of the cavity is mirror symmetric already, its exterior is
+  mirrored), so that the modes are exactly even or odd: a near-degenerate pair of the
+  cavity (one of each) is not mixed by the mesh, and each member's Q can converge.
 """
 
 from __future__ import annotations
@@ -32,23 +33,34 @@ import numpy as np
 from pncdolfinx.analysis.symmetry import parity_label
 from pncdolfinx.atomic import write_json
 
-__all__ = ["DEFAULT_MODELS", "MODELS", "converge", "mirror_problem", "optimizer_model",
-           "refined"]
+__all__ = ["DEFAULT_MODELS", "GLUED", "MODELS", "REMESHED", "converge", "mirror_problem",
+           "mirrored", "optimizer_model", "refined"]
 
-MODELS = ("optimizer", "remeshed", "p3", "h", "remeshed_sym", "p3_sym", "h_sym")
+MODELS = ("optimizer", "remeshed", "p3", "h", "optimizer_sym", "remeshed_sym", "p3_sym",
+          "h_sym")
 
 #: The models :func:`converge` runs by default (the mirrored ones are asked for by name).
 DEFAULT_MODELS = MODELS[:4]
+
+#: The models solved on the optimizer's glued model (one rank), not remeshed by gmsh.
+GLUED = ("optimizer", "optimizer_sym")
+
+#: The remeshed models (:func:`refined`).
+REMESHED = tuple(m for m in MODELS if m not in GLUED)
 
 #: Suffix of the models meshed as mirror halves.
 SYM = "_sym"
 
 
+def mirrored(cfg):
+    """``cfg`` meshed as two mirror halves about its cavity (``[resolution] mirror``)."""
+    return replace(cfg, resolution=replace(cfg.resolution, mirror=True))
+
+
 def refined(cfg, model: str):
     """The device configuration of a remeshed model (``remeshed``, ``p3``, ``h``, ``*_sym``)."""
-    if model.endswith(SYM):
-        c = refined(cfg, model.removesuffix(SYM))
-        return replace(c, resolution=replace(c.resolution, mirror=True))
+    if model.endswith(SYM) and model in REMESHED:
+        return mirrored(refined(cfg, model.removesuffix(SYM)))
     res = cfg.resolution
     if model == "remeshed":
         return cfg
@@ -59,7 +71,7 @@ def refined(cfg, model: str):
         return replace(cfg, resolution=replace(
             res, h_bulk=res.h_bulk / math.sqrt(2),
             ligament_elements=max(3, res.ligament_elements + 1), h_cavity=h_cav))
-    raise ValueError(f"unknown model {model!r}: choose from {', '.join(MODELS)}")
+    raise ValueError(f"unknown remeshed model {model!r}: choose from {', '.join(REMESHED)}")
 
 
 def mirror_problem(cfg, design, models) -> str | None:
@@ -73,7 +85,8 @@ def mirror_problem(cfg, design, models) -> str | None:
     from pncdolfinx.optimize.evaluate import with_design
 
     for name in (m for m in models if m.endswith(SYM)):
-        c = refined(with_design(cfg, design), name)
+        c = with_design(cfg, design)
+        c = mirrored(c) if name in GLUED else refined(c, name)
         try:
             mirror_line_x(device_layout(c), c.resolution)
         except MeshingError as e:
@@ -295,12 +308,17 @@ def converge(cfg, opt, design, *, comm, outdir, models=DEFAULT_MODELS, cache=Non
         comm.barrier()
         t0 = time.perf_counter()
         summary = None
-        if name == "optimizer":
+        if name in GLUED:
             if comm.rank == 0:
-                model = optimizer_model(cfg, opt, design, cache=cache)
+                sym = name == "optimizer_sym"
+                model = optimizer_model(mirrored(cfg) if sym else cfg, opt, design,
+                                        cache=cache)
+                like = (done.get("optimizer", {}).get("mode") or follow) if sym else None
                 summary = done.get(name) or _sweep(model, with_design(cfg, design), opt,
-                                                   folder, say, n_points, max_solves, t0)
-                _field(model, model.ev.ext.dm.layout, summary, opt, out)  # (again, if deleted)
+                                                   folder, say, n_points, max_solves, t0,
+                                                   like=like)
+                if not sym:  # (again, if deleted)
+                    _field(model, model.ev.ext.dm.layout, summary, opt, out)
                 model.free()  # (the exterior's K and M: freed when the model was glued)
                 del model
             idle_barrier(comm)
@@ -375,7 +393,7 @@ def probe_modes(cfg, opt, design, *, comm, outdir, model: str, modes=None, cache
         design: the optimized 0/1 design.
         comm: world communicator.
         outdir: :func:`converge`'s folder; ``converge.json`` must hold ``model``.
-        model: a remeshed model (any of :data:`MODELS` but ``optimizer``).
+        model: a remeshed model (:data:`REMESHED`).
         modes: ``[{"W0", "Q"}, ...]`` to probe; default: the model's ``cavity_modes``
             other than the one its sweep followed.
         cache: mesh cache folder.
@@ -389,9 +407,9 @@ def probe_modes(cfg, opt, design, *, comm, outdir, model: str, modes=None, cache
     from pncdolfinx.optimize.evaluate import with_design
     from pncdolfinx.spectrum import DeviceModel
 
-    if model not in MODELS or model == "optimizer":
+    if model not in REMESHED:
         raise ValueError(f"probe_modes: model {model!r}: choose a remeshed model "
-                         f"({', '.join(MODELS[1:])})")
+                         f"({', '.join(REMESHED)})")
     out = Path(outdir)
     done = _read_done(out, comm)
     if model not in done:

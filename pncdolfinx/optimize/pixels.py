@@ -31,7 +31,7 @@ from pncdolfinx.optimize.condensed import CondensedEvaluator
 from pncdolfinx.optimize.evaluate import Evaluation
 from pncdolfinx.optimize.nested import GridCondensation
 from pncdolfinx.params import DeviceConfig, ParameterError
-from pncdolfinx.solvers.dense import solve_refined
+from pncdolfinx.solvers.dense import MirrorSplit, solve_refined
 from pncdolfinx.solvers.lu import PatternLU
 
 __all__ = ["PixelCell", "PixelEvaluator", "upsample"]
@@ -319,7 +319,7 @@ class PixelEvaluator(CondensedEvaluator):
                                 geometry_order=cfg.resolution.geometry_order)
         pc = self.pixels
         self._bnd, self._match, self._inner = self._match_gamma(pc.coords, pc.bs)
-        self._bordered = None
+        self._bordered = self._split = None
         if not self.condensed:  # (the glued device needs the pixel cell only)
             return
         # the GA's path: the cavity condensed onto Gamma by nested dissection of the grid
@@ -334,6 +334,24 @@ class PixelEvaluator(CondensedEvaluator):
         self._S_ord = np.ascontiguousarray(self.S[np.ix_(p, p)])
         self._g_ord = self.g[p]
         self._bordered = None
+        self._split = self._mirror_split(p)
+
+    def _mirror_split(self, p: np.ndarray):
+        """The Gamma system's even and odd halves, when the exterior is mirror symmetric.
+
+        ``[resolution] mirror`` meshes the exterior as two mirror halves about the cavity's
+        vertical axis, and the pixel mesh is symmetric: the Gamma system of a design with
+        that mirror symmetry (every GA design) then commutes with the mirror, and
+        :class:`~pncdolfinx.solvers.dense.MirrorSplit` solves it as two halves. None for a
+        whole exterior mesh.
+        """
+        from pncdolfinx.meshing import mirror_line_x
+
+        xm = mirror_line_x(self.ext_layout, self.cfg.resolution)
+        if xm is None:
+            return None
+        return MirrorSplit(self.gamma_coords[p], self.gamma_comp[p], xm,
+                           vector=self.polarization != "sh")
 
     def _bordered_system(self):
         """The bordered system [cavity interior; Gamma] on one pattern, and its MUMPS LU.
@@ -392,11 +410,20 @@ class PixelEvaluator(CondensedEvaluator):
         """The solution on Gamma for these pixel weights (cavity condensed, one dense solve)."""
         T = self.nested.schur(wk, wm, self.omega, out=self._S_ord.copy())
         # LU in single precision refined to double round-off (complex-symmetric: the PML
-        # operator and both Schur complements; an LDL^T in double if refinement stalls)
-        v = solve_refined(T, self._g_ord, symmetric=True)
+        # operator and both Schur complements; an LDL^T in double if refinement stalls);
+        # as its even and odd halves when the exterior and the weights are mirror symmetric
+        if self._split is not None and self._mirror_symmetric(wk, wm):
+            v = self._split.solve(T, self._g_ord, symmetric=True)
+        else:
+            v = solve_refined(T, self._g_ord, symmetric=True)
         u = np.empty_like(v)
         u[self._order_in_gamma] = v
         return u
+
+    def _mirror_symmetric(self, wk: np.ndarray, wm: np.ndarray) -> bool:
+        """Whether pixel weights are their own image under the mirror x -> -x of the cell."""
+        g = self.grid
+        return all(np.array_equal(w.reshape(g, g), w.reshape(g, g)[:, ::-1]) for w in (wk, wm))
 
     def _solve(self, design: np.ndarray, key: str) -> Evaluation:
         from pncdolfinx.parallel import one_blas_thread
