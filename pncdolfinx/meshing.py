@@ -498,11 +498,12 @@ def _mirror_mesh(ym: float, cell_groups: dict, facet_groups: dict, *, axis: int 
                  place=None) -> None:
     """Add the mirror image about y = ym (``axis`` 1; x = ym: 0) of the meshed half.
 
-    Every entity off the mirror line gets a discrete twin with mirrored nodes and elements
-    (triangles reordered to keep their orientation); nodes on the line are shared. The twins
-    join the groups of the mirrored names (``pml_top`` -> ``pml_bottom``, ...), or those
+    Every node and element off the mirror line gets a mirrored twin (triangles reordered to
+    keep their orientation); nodes on the line are shared. The twins of an entity join the
+    groups of the mirrored names (``pml_top`` -> ``pml_bottom``, ...), or those
     ``place(dim, entity, its groups)`` gives, so the whole mesh is exactly symmetric,
-    whatever the unstructured mesher did in the half.
+    whatever the unstructured mesher did in the half. The twins of all entities that join
+    the same groups form one discrete entity.
     """
     import gmsh
 
@@ -527,20 +528,54 @@ def _mirror_mesh(ym: float, cell_groups: dict, facet_groups: dict, *, axis: int 
         nodes = np.asarray(nodes, dtype=np.int64)
         return np.where(np.isin(nodes, shared_arr), nodes, nodes + node_off)
 
-    twin = {}
+    member: dict[tuple[int, int], list[str]] = {}
+    for groups, dim in ((cell_groups, 2), (facet_groups, 1)):
+        for name, ents in groups.items():
+            for e in ents:
+                member.setdefault((dim, e), []).append(name)
+
+    def image_groups(dim: int, e: int) -> tuple[str, ...]:
+        names = member.get((dim, e), [])
+        if place is not None:
+            return tuple(place(dim, e, names))
+        out = []
+        for name in names:
+            target = mirrored_name(name)
+            if target not in (cell_groups if dim == 2 else facet_groups):
+                raise MeshingError(f"mirror meshing: group {name} has no mirror group {target}")
+            out.append(target)
+        return tuple(out)
+
+    # the images of the entities that join the same groups become one discrete entity:
+    # gmsh's addElements and addDiscreteEntity cost time in proportion to the model's size
+    # (0.03 s a call on the locally resonant lattice's 12,000 entities), so one call per
+    # group, not per entity. The images of curves in no group need no elements (their
+    # nodes are the faces' too), nor do those of points.
+    buckets: dict[tuple[int, tuple[str, ...]], list[int]] = {}
+    tags_new, xyz_new = [], []
     for dim in (0, 1, 2):
         for _, t in gmsh.model.getEntities(dim):
             if (dim, t) in on_line or (dim, t) in free:
                 continue  # on the line (shared), or a free point of a size field
-            new = gmsh.model.addDiscreteEntity(dim)
-            twin[(dim, t)] = new
             ntags, coords, _ = mesh.getNodes(dim, t, includeBoundary=False)
+            ntags = np.asarray(ntags, dtype=np.int64)
             xyz = np.asarray(coords).reshape(-1, 3).copy()
             xyz[:, axis] = 2.0 * ym - xyz[:, axis]
-            keep = ~np.isin(np.asarray(ntags, dtype=np.int64), shared_arr)
-            if keep.any():
-                mesh.addNodes(dim, new, (np.asarray(ntags)[keep] + node_off).tolist(),
-                              xyz[keep].ravel().tolist())
+            keep = ~np.isin(ntags, shared_arr)
+            tags_new.append(ntags[keep] + node_off)
+            xyz_new.append(xyz[keep])
+            names = image_groups(dim, t) if dim > 0 else ()
+            if dim == 2 or names:
+                buckets.setdefault((dim, names), []).append(t)
+    holder = None
+    for (dim, names), ents in sorted(buckets.items(), key=lambda kv: -kv[0][0]):
+        new = gmsh.model.addDiscreteEntity(dim)
+        if holder is None:  # every image node on the first image face (a cell group's,
+            holder = new    # so that the .msh file keeps it)
+            mesh.addNodes(2, holder, np.concatenate(tags_new).tolist(),
+                          np.concatenate(xyz_new).ravel().tolist())
+        by_type: dict[int, tuple[list, list]] = {}
+        for t in ents:
             types, etags, enodes = mesh.getElements(dim, t)
             for et, el, nd in zip(types, etags, enodes, strict=True):
                 n = mesh.getElementProperties(et)[3]
@@ -549,32 +584,18 @@ def _mirror_mesh(ym: float, cell_groups: dict, facet_groups: dict, *, axis: int 
                     conn = conn[:, _FLIP[et]]
                 elif dim == 2:
                     raise MeshingError(f"mirror meshing: element type {et} is not supported")
-                mesh.addElements(dim, new, [et], [(np.asarray(el) + elem_off).tolist()],
-                                 [conn.ravel().tolist()])
+                tl, cl = by_type.setdefault(int(et), ([], []))
+                tl.append(np.asarray(el, dtype=np.int64) + elem_off)
+                cl.append(conn.ravel())
+        types = sorted(by_type)
+        mesh.addElements(dim, new, types,
+                         [np.concatenate(by_type[et][0]).tolist() for et in types],
+                         [np.concatenate(by_type[et][1]).tolist() for et in types])
+        groups = cell_groups if dim == 2 else facet_groups
+        for name in names:
+            groups[name] = groups[name] + [new]
     mesh.renumberNodes()  # the shared nodes leave gaps in the tags: DOLFINx wants 1..n
     mesh.renumberElements()
-    if place is not None:
-        for groups, dim in ((cell_groups, 2), (facet_groups, 1)):
-            member: dict[int, list[str]] = {}
-            for name, ents in groups.items():
-                for e in ents:
-                    member.setdefault(e, []).append(name)
-            adds: dict[str, list[int]] = {}
-            for (d, e), new in twin.items():
-                if d == dim:
-                    for name in place(dim, e, member.get(e, [])):
-                        adds.setdefault(name, []).append(new)
-            for name, ents in adds.items():
-                groups[name] = groups[name] + ents
-        return
-    for groups, dim in ((cell_groups, 2), (facet_groups, 1)):
-        images = {name: [twin[(dim, e)] for e in ents if (dim, e) in twin]
-                  for name, ents in groups.items()}
-        for name, ents in images.items():
-            target = mirrored_name(name)
-            if target not in groups:
-                raise MeshingError(f"mirror meshing: group {name} has no mirror group {target}")
-            groups[target] = groups[target] + ents
 
 
 @contextlib.contextmanager
