@@ -289,6 +289,12 @@ def test_mirror_meshing_refuses_a_device_without_that_mirror():
 
     with pytest.raises(MeshingError, match="horizontal mirror y = 0"):
         mesh_key(device_layout(small("t_splitter")), res)
+    # the condensed evaluator's exterior is mirrored too, its cell's sides split at their
+    # middle: an odd number of fixed boundary segments has no node there
+    exterior = replace(device_layout(small_config(design=SYMMETRIC)), boundary_segments=6)
+    assert mesh_key(exterior, res) != mesh_key(exterior, Resolution(h_bulk=0.2))
+    with pytest.raises(MeshingError, match="its 5 boundary segments a side must be an even"):
+        mesh_key(replace(exterior, boundary_segments=5), res)
     from pncdolfinx.params import ParameterError
 
     with pytest.raises(ParameterError, match="mirror.*must be true or false"):
