@@ -84,9 +84,9 @@ def mirror_problem(cfg, design, models) -> str | None:
     from pncdolfinx.meshing import MeshingError, mirror_line_x
     from pncdolfinx.optimize.evaluate import with_design
 
+    with_it = with_design(cfg, design)
     for name in (m for m in models if m.endswith(SYM)):
-        c = with_design(cfg, design)
-        c = mirrored(c) if name in GLUED else refined(c, name)
+        c = mirrored(with_it) if name in GLUED else refined(with_it, name)
         try:
             mirror_line_x(device_layout(c), c.resolution)
         except MeshingError as e:
@@ -311,10 +311,10 @@ def converge(cfg, opt, design, *, comm, outdir, models=DEFAULT_MODELS, cache=Non
         if name in GLUED:
             if comm.rank == 0:
                 sym = name == "optimizer_sym"
-                model = optimizer_model(mirrored(cfg) if sym else cfg, opt, design,
-                                        cache=cache)
+                base = mirrored(cfg) if sym else cfg  # (its sweep's records keyed by it)
+                model = optimizer_model(base, opt, design, cache=cache)
                 like = (done.get("optimizer", {}).get("mode") or follow) if sym else None
-                summary = done.get(name) or _sweep(model, with_design(cfg, design), opt,
+                summary = done.get(name) or _sweep(model, with_design(base, design), opt,
                                                    folder, say, n_points, max_solves, t0,
                                                    like=like)
                 if not sym:  # (again, if deleted)
