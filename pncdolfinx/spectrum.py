@@ -444,13 +444,46 @@ def _spectral_estimates(spec: Spectrum, r: Resonance, curve: np.ndarray) -> dict
         if found:
             w0, q = min(found, key=lambda x: abs(x[0] - r.W0))
             out["rational"] = {"W0": w0, "Q": q, "terms": len(approx.support)}
-    if spec.intensity is not None:
-        peaks = [x for x in find_resonances(spec.W, spec.intensity / spec.intensity.max(),
-                                            prominence=0.2) if x.kind == "peak"]
+    if spec.intensity is not None and win.sum() >= 5:
+        # this line's own peak of the cavity energy: looked for in its window, scaled to
+        # the window's largest (a sharper mode's far higher peak elsewhere in the sweep
+        # would hide it), and taken only within one linewidth of the line, else none
+        inten = spec.intensity[win]
+        peaks = [x for x in find_resonances(spec.W[win], inten / inten.max(), prominence=0.2)
+                 if x.kind == "peak" and abs(x.W0 - r.W0) <= width]
         if peaks:
             p = min(peaks, key=lambda x: abs(x.W0 - r.W0))
             out["intensity"] = {"W0": p.W0, "Q": p.Q, "samples_in_fwhm": p.samples_in_fwhm}
     return out
+
+
+def reestimate(data: dict, min_samples: int = 5) -> dict:
+    """A saved ``spectrum.json`` dict with its resonances' spectral Q estimates derived again.
+
+    No solving: the FWHM, Fano, rational and intensity estimates come from the saved samples
+    (as :func:`_spectral_estimates` derives them now); each resonance's eigenfrequency
+    estimate, and its pole of the whole sweep's fit with its own-pole verdict where the
+    sampler gave one, are kept, and the agreement is judged again. For spectra saved
+    before an estimate's definition changed.
+    """
+    from pncdolfinx.analysis.spectra import Resonance
+
+    pts = sorted(data["points"], key=lambda p: p["W"])
+    W = np.array([p["W"] for p in pts])
+    T, ratio = np.asarray(data["T"], dtype=float), np.asarray(data["ratio"], dtype=float)
+    curve = T if np.isfinite(T).all() else ratio
+    inten = data.get("cavity_intensity")
+    spec = Spectrum(data["polarization"], W, T, ratio, np.asarray(data["E"], dtype=float),
+                    pts, [Resonance(**r) for r in data["resonances"]],
+                    intensity=None if inten is None else np.asarray(inten, dtype=float))
+    out = []
+    for r, old in zip(spec.resonances, data["q_estimates"], strict=True):
+        est = _spectral_estimates(spec, r, curve)
+        kept = ("eigen", "own_pole", "rational") if "own_pole" in old else ("eigen",)
+        est.update({k: old[k] for k in kept if k in old})  # (the whole sweep's pole fit)
+        est["agreement"] = q_agreement(est, r, min_samples)
+        out.append(est)
+    return {**data, "q_estimates": out}
 
 
 def eigen_estimates(model, spec: Spectrum, *, nev: int = 4, known=()) -> None:

@@ -227,9 +227,13 @@ def _linewidth(dip: dict) -> float:
 def refresh(outdir, W: float) -> dict:
     """Rebuild every model's summary in ``outdir/converge.json`` from its saved spectrum.
 
-    No solving: for when the summary's definition changed after the runs. The dofs,
-    timings and cavity modes of each model are kept.
+    No solving: for when the summary's or a spectral Q estimate's definition changed after
+    the runs (each ``spectrum.json`` gets its estimates derived again,
+    :func:`pncdolfinx.spectrum.reestimate`). The dofs, timings and cavity modes of each
+    model are kept.
     """
+    from pncdolfinx.spectrum import reestimate
+
     out = Path(outdir)
     path = out / "converge.json"
     done = json.loads(path.read_text())
@@ -237,7 +241,8 @@ def refresh(outdir, W: float) -> dict:
         spec = out / name / "spectrum.json"
         if not spec.exists():
             continue
-        data = json.loads(spec.read_text())
+        data = reestimate(json.loads(spec.read_text()))
+        write_json(spec, data)
         modes = s.get("cavity_modes") or [  # summaries older than cavity_modes: the sweep's
             {k: m[k] for k in ("W0", "Q", "fraction")} for m in data.get("modes", [])
             if all(k in m for k in ("W0", "Q", "fraction"))] or (
