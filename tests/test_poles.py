@@ -171,26 +171,39 @@ def test_a_line_without_a_pole_of_its_own_is_flagged():
     assert "no pole of its own" in a["why"]
 
 
-def test_a_lines_intensity_q_is_its_own_peak_not_a_sharper_modes_elsewhere():
-    """Fig. 14a re-optimized: a bright line (Q 1.6e5) and, 19 linewidths above it, a dark
-    mode (Q 4.7e7) whose cavity energy is far higher. The bright line's intensity estimate
-    is its own peak; the dark line's is its own."""
-    from pncdolfinx.analysis.spectra import find_resonances
-    from pncdolfinx.spectrum import Spectrum, _spectral_estimates
+#: the re-optimized Fig. 14a's remeshed pair: a bright line and, 19 of its linewidths above,
+#: a dark one of 300 times its Q whose cavity stores 300 times the energy
+Q_BRIGHT, Q_DARK = 1.56e5, 4.7e7
 
-    q1, q2 = 1.56e5, 4.7e7
-    w1 = W0
-    w2 = w1 + 19 * w1 / q1
-    g1, g2 = w1 / (2 * q1), w2 / (2 * q2)
+
+def _bright_and_dark():
+    """The two dips sampled with their cavity energy: (spectrum, bright half width, its W)."""
+    from pncdolfinx.analysis.spectra import find_resonances
+    from pncdolfinx.spectrum import Spectrum
+
+    w1, w2 = W0, W0 + 19 * W0 / Q_BRIGHT
+    g1, g2 = w1 / (2 * Q_BRIGHT), w2 / (2 * Q_DARK)
     W = np.unique(np.concatenate([np.linspace(w1 - 8 * g1, w2 + 8 * g1, 200),
                                   w1 + g1 * np.linspace(-4, 4, 41),
                                   w2 + g2 * np.linspace(-12, 12, 241)]))
     lor = lambda w0, g: g**2 / ((W - w0) ** 2 + g**2)  # noqa: E731
     T = (1 - lor(w1, g1)) * (1 - lor(w2, g2))
-    intensity = lor(w1, g1) + 300.0 * lor(w2, g2)  # the dark mode stores far more energy
     res = [r for r in find_resonances(W, T) if r.kind == "dip"]
-    spec = Spectrum("sh", W, T, T, T, [{"W": w} for w in W], res, intensity=intensity)
-    got = {round(r.Q, -3): _spectral_estimates(spec, r, T)["intensity"] for r in res}
+    spec = Spectrum("sh", W, T, T, T, [{"W": float(w)} for w in W], res,
+                    intensity=lor(w1, g1) + 300.0 * lor(w2, g2))
+    return spec, g1, w1
+
+
+def test_a_lines_intensity_q_is_its_own_peak_not_a_sharper_modes_elsewhere():
+    """Fig. 14a re-optimized: a bright line (Q 1.6e5) and, 19 linewidths above it, a dark
+    mode (Q 4.7e7) whose cavity energy is far higher. The bright line's intensity estimate
+    is its own peak; the dark line's is its own."""
+    from pncdolfinx.spectrum import _spectral_estimates
+
+    q1, q2 = Q_BRIGHT, Q_DARK
+    spec, g1, w1 = _bright_and_dark()
+    got = {round(r.Q, -3): _spectral_estimates(spec, r, spec.T)["intensity"]
+           for r in spec.resonances}
     assert len(got) == 2
     bright = next(v for k, v in got.items() if k < 1e6)
     dark = next(v for k, v in got.items() if k > 1e6)
@@ -203,21 +216,12 @@ def test_reestimate_derives_a_saved_spectrums_estimates_again_and_keeps_the_solv
     """``converge.py --refresh`` on a spectrum saved with the old intensity estimate (the
     dark mode's peak for the bright line, which flagged it): the estimate is the line's own
     now, the eigenfrequency and the whole sweep's pole are kept, and the flag is lifted."""
-    from pncdolfinx.analysis.spectra import find_resonances
-    from pncdolfinx.spectrum import Spectrum, reestimate
+    from pncdolfinx.spectrum import reestimate
 
-    q1, q2 = 1.56e5, 4.7e7
-    w1, w2 = W0, W0 + 19 * W0 / q1
-    g1, g2 = w1 / (2 * q1), w2 / (2 * q2)
-    W = np.unique(np.concatenate([np.linspace(w1 - 8 * g1, w2 + 8 * g1, 200),
-                                  w1 + g1 * np.linspace(-4, 4, 41),
-                                  w2 + g2 * np.linspace(-12, 12, 241)]))
-    lor = lambda w0, g: g**2 / ((W - w0) ** 2 + g**2)  # noqa: E731
-    T = (1 - lor(w1, g1)) * (1 - lor(w2, g2))
-    res = [r for r in find_resonances(W, T) if r.kind == "dip"]
-    spec = Spectrum("sh", W, T, T, T, [{"W": float(w)} for w in W], res,
-                    intensity=lor(w1, g1) + 300.0 * lor(w2, g2))
-    stale = {"W0": w2, "Q": q2}  # what the sweep-wide search picked for both lines
+    q1, q2 = Q_BRIGHT, Q_DARK
+    spec, _, _ = _bright_and_dark()
+    res = spec.resonances
+    stale = {"W0": res[1].W0, "Q": q2}  # what the sweep-wide search picked for both lines
     spec.q_estimates = [{"fwhm": {"Q": r.Q}, "intensity": stale, "own_pole": True,
                          "rational": {"W0": r.W0, "Q": q, "fit": "whole sweep"},
                          "eigen": {"W0": r.W0, "Q": q}, "agreement": {"flag": True}}
