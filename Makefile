@@ -20,7 +20,7 @@ demo: $(STAMP)
 
 # two pytest workers (one per core of the CI machine, one BLAS thread each); the mesh
 # cache of a run is shared by its workers; tests of one xdist_group run on one worker, one
-# after the other (the committed designs' solves: up to 14 GB each)
+# after the other (the committed designs' solves)
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
 	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PY) -m pytest -m "not paper" -n 2 --dist loadgroup --durations=20
@@ -28,7 +28,8 @@ test: $(STAMP)
 test-fast: $(STAMP)
 	$(PY) -m pytest
 
-# checks on the paper's full-size device (about an hour on 2 cores; not part of CI)
+# checks on the paper's full-size device, and the re-solves of the committed designs that
+# CI leaves out (about three hours; not part of CI)
 test-paper: $(STAMP)
 	$(PY) -m pytest -m paper
 

@@ -3,8 +3,14 @@
 For each optimized filter in ``docs/figures/paper/numbers.json`` (written by
 ``examples/paper/collect.py``), the remeshed device with the committed design is solved at
 the documented sample frequency, and T must equal the documented T to 1e-4. The designs of
-the GA studies (Figs. 5, 7 and 10), documented on the optimizer's model only, are solved
+the GA studies (Figs. 4, 5, 7 and 10), documented on the optimizer's model only, are solved
 again on that model.
+
+CI (``make test``) re-solves the two middle-target headline filters, Figs. 3b (SH) and 9b
+(P), on both of their models: the remeshed device and the optimizer's model. Every other
+committed design is re-solved by ``make test-paper`` (marker ``paper``): all 31 re-solves
+took about 55 minutes of both cores in a CI rehearsal from a cold mesh cache, and the suite
+beside them ran past CI's 90 minutes.
 """
 
 import json
@@ -14,20 +20,25 @@ from conftest import ROOT
 
 NUMBERS = ROOT / "docs" / "figures" / "paper" / "numbers.json"
 CONFIGS = ROOT / "examples" / "paper"
+IN_CI = {"fig03b", "fig09b"}  # the designs CI re-solves; the others are marked 'paper'
+
+
+def _case(values, name):
+    """One parametrized case, marked 'paper' unless CI re-solves it."""
+    return pytest.param(*values, id=name, marks=() if name in IN_CI else pytest.mark.paper)
 
 
 def _documented():
     if not NUMBERS.exists():
         return []
     numbers = json.loads(NUMBERS.read_text())
-    return [(fig, entry) for fig, entry in sorted(numbers.items())
+    return [_case((fig, entry), fig) for fig, entry in sorted(numbers.items())
             if "remeshed" in entry.get("models", {})]
 
 
 @pytest.mark.slow
 @pytest.mark.xdist_group("designs")  # one at a time: Fig. 11's solve peaks at 14 GB
-@pytest.mark.parametrize("fig, entry", _documented(), ids=lambda v: v if isinstance(v, str)
-                         else "")
+@pytest.mark.parametrize("fig, entry", _documented())
 def test_documented_design_reproduces_its_transmission(fig, entry, mesh_cache):
     from mpi4py import MPI
 
@@ -63,9 +74,9 @@ def _studied():
         if "check" in entry["optimizer"]:
             key = (entry["design"], entry["config"])
             if key not in seen:
-                seen.add(key)  # (named by its design: fig07_h1, fig10_plus_s2, ...)
-                out.append(pytest.param(fig, label, entry,
-                                        id=entry["design"].split("/")[-1][:-len("-design.txt")]))
+                seen.add(key)
+                name = entry["design"].split("/")[-1][:-len("-design.txt")]
+                out.append(_case((fig, label, entry), name))  # fig07_h1, fig10_plus_s2, ...
     return out
 
 
