@@ -464,10 +464,14 @@ def reestimate(data: dict, min_samples: int = 5) -> dict:
     (as :func:`_spectral_estimates` derives them now); each resonance's eigenfrequency
     estimate, and its pole of the whole sweep's fit with its own-pole verdict where the
     sampler gave one, are kept, and the agreement is judged again. For spectra saved
-    before an estimate's definition changed.
+    before an estimate's definition changed. A dict without the samples the estimates come
+    from (an older or reduced ``spectrum.json``) is returned as it is.
     """
     from pncdolfinx.analysis.spectra import Resonance
 
+    needed = ("points", "T", "ratio", "E", "polarization", "resonances", "q_estimates")
+    if any(k not in data for k in needed):
+        return data
     pts = sorted(data["points"], key=lambda p: p["W"])
     W = np.array([p["W"] for p in pts])
     T, ratio = np.asarray(data["T"], dtype=float), np.asarray(data["ratio"], dtype=float)

@@ -480,8 +480,12 @@ def test_the_set_up_note_counts_cached_condensations():
 
     cold, warm = NS(precompute_info={"cached": False}), NS(precompute_info={"cached": True})
     assert _setup_note(NS(main=warm, sides=[cold, warm])) == \
-        " (2 of 3 condensation(s) from the cache)"
-    assert _setup_note(cold) == " (0 of 1 condensation(s) from the cache)"
+        " (3 condensation(s): 1 made here, 2 from the cache)"
+    assert _setup_note(cold) == " (1 condensation(s): 1 made here, 0 from the cache)"
+    # one the other group of this run condensed is not counted as found in the cache
+    other = NS(precompute_info={"cached": True, "other_group": True})
+    assert _setup_note(NS(main=cold, sides=[other, cold])) == \
+        " (3 condensation(s): 2 made here, 1 by another evaluation group, 0 from the cache)"
     assert _setup_note(NS()) == ""  # an evaluator without a precomputation
 
     class Wrapper:  # as SidebandEvaluator: hands every other attribute on to its main
@@ -493,7 +497,7 @@ def test_the_set_up_note_counts_cached_condensations():
 
     cold2 = NS(precompute_info={"cached": False})
     assert _setup_note(Wrapper(warm, [cold, cold2])) == \
-        " (1 of 3 condensation(s) from the cache)"  # the target counted once
+        " (3 condensation(s): 2 made here, 1 from the cache)"  # the target counted once
 
 
 @pytest.mark.mpi

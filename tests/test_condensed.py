@@ -253,8 +253,9 @@ opt = Optimization(polarization="sh", W=0.5958, N=30, evaluator="condensed", q_m
 ev = make_evaluator(tiny_filter(30), opt, MPI.COMM_SELF, 30, cache=sys.argv[1], world=world)
 parts = [ev.main, *ev.sides]
 mine = [not p.precompute_info["cached"] for p in parts]
+other = [bool(p.precompute_info.get("other_group")) for p in parts]
 S = [float(abs(p.S).sum()) for p in parts]
-got = world.gather({"built": mine, "S": S}, root=0)
+got = world.gather({"built": mine, "other": other, "S": S}, root=0)
 if world.rank == 0:
     print(json.dumps({"ranks": got}))
 """
@@ -266,4 +267,6 @@ def test_evaluation_groups_share_the_condensations_out(tmp_path):
     the target and the upper sideband, rank 1 the lower), and both ranks hold the same S."""
     got = run_mpi(SHARED, n=2, args=(str(tmp_path), str(ROOT / "tests")))["ranks"]
     assert [r["built"] for r in got] == [[True, False, True], [False, True, False]]
+    # each rank knows which ones the other condensed in this run (the set-up note's count)
+    assert [r["other"] for r in got] == [[False, True, False], [True, False, True]]
     assert got[0]["S"] == got[1]["S"]

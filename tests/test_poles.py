@@ -233,3 +233,7 @@ def test_reestimate_derives_a_saved_spectrums_estimates_again_and_keeps_the_solv
     assert bright["rational"]["fit"] == "whole sweep"
     assert bright["agreement"]["flag"] is False and bright["agreement"]["Q"] == q1
     assert data["W"] == spec.to_dict()["W"] and data["resonances"] == spec.to_dict()["resonances"]
+    # a spectrum saved without its samples (older, or reduced to its resonances) cannot be
+    # derived again: it comes back as it was, its judged estimates with it
+    reduced = {k: v for k, v in spec.to_dict().items() if k != "points"}
+    assert reestimate(reduced) == reduced

@@ -28,17 +28,18 @@ def _case(values, name):
     return pytest.param(*values, id=name, marks=() if name in IN_CI else pytest.mark.paper)
 
 
-def _documented():
+def _documented() -> list[tuple[str, dict]]:
+    """(figure, entry) of every optimized filter documented on its remeshed device."""
     if not NUMBERS.exists():
         return []
     numbers = json.loads(NUMBERS.read_text())
-    return [_case((fig, entry), fig) for fig, entry in sorted(numbers.items())
+    return [(fig, entry) for fig, entry in sorted(numbers.items())
             if "remeshed" in entry.get("models", {})]
 
 
 @pytest.mark.slow
 @pytest.mark.xdist_group("designs")  # one at a time: Fig. 11's solve peaks at 14 GB
-@pytest.mark.parametrize("fig, entry", _documented())
+@pytest.mark.parametrize("fig, entry", [_case(c, c[0]) for c in _documented()])
 def test_documented_design_reproduces_its_transmission(fig, entry, mesh_cache):
     from mpi4py import MPI
 

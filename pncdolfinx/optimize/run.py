@@ -323,7 +323,25 @@ def _shared_setup(build, freqs: list[float], group, world, *, shared: bool) -> l
         bad_input, msg = first
         raise ParameterError(msg) if bad_input else RuntimeError(
             f"another evaluation group failed to set up its condensations: {msg}")
-    return [built[i] if i in built else build(W) for i, W in enumerate(freqs)]
+    # which of its share each group found in the cache: the rest were condensed just now
+    fresh = {i for owned in world.allgather({i: _cached(b) for i, b in built.items()})
+             for i, cached in owned.items() if cached is False}
+    out = []
+    for i, W in enumerate(freqs):
+        if i in built:
+            out.append(built[i])
+            continue
+        ev = build(W)
+        if i in fresh and isinstance(getattr(ev, "precompute_info", None), dict):
+            ev.precompute_info["other_group"] = True  # (read from the cache another group wrote)
+        out.append(ev)
+    return out
+
+
+def _cached(evaluator) -> bool | None:
+    """Whether the evaluator's condensation came from the cache (``None``: it has none)."""
+    info = getattr(evaluator, "precompute_info", None)
+    return bool(info.get("cached")) if isinstance(info, dict) else None
 
 
 def evaluator_factory(cache=None, world=None):
@@ -354,9 +372,11 @@ def _split(comm, ranks_per_group: int):
 
 
 def _setup_note(evaluator) -> str:
-    """How many of the evaluator's condensations came from the cache, for the progress line.
+    """How the evaluator's condensations were made, for the progress line.
 
-    The sidebands' condensations count too; empty for an evaluator without any.
+    Each was condensed by this group, by another evaluation group of this run (and read
+    from the cache it wrote), or found in the cache from an earlier run. The sidebands'
+    condensations count too; empty for an evaluator without any.
     """
     # a wrapper of the target and its sidebands hands its main's info on: count the parts
     parts = ([evaluator.main, *getattr(evaluator, "sides", [])] if hasattr(evaluator, "main")
@@ -364,8 +384,13 @@ def _setup_note(evaluator) -> str:
     info = [p.precompute_info for p in parts if hasattr(p, "precompute_info")]
     if not info:
         return ""
-    cached = sum(bool(i.get("cached")) for i in info)
-    return f" ({cached} of {len(info)} condensation(s) from the cache)"
+    other = sum(bool(i.get("cached")) and bool(i.get("other_group")) for i in info)
+    earlier = sum(bool(i.get("cached")) for i in info) - other
+    parts = [f"{len(info) - other - earlier} made here"]
+    if other:
+        parts.append(f"{other} by another evaluation group")
+    parts.append(f"{earlier} from the cache")
+    return f" ({len(info)} condensation(s): {', '.join(parts)})"
 
 
 def run_optimization(cfg, opt: Optimization, *, comm, outdir, evaluator_factory,
