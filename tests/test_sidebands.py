@@ -569,6 +569,9 @@ def test_a_distorted_line_is_flagged_in_the_summary_and_refresh_rebuilds_it(tmp_
     old["dip"] = {k: v for k, v in s["dip"].items() if k not in ("Q_trusted", "trust")}
     old["dip"]["flagged"] = False  # what the summary said before it read the agreement
     (tmp_path / "converge.json").write_text(json.dumps({"p3": old}))
-    got = refresh(tmp_path, W)["p3"]
+    said = []
+    got = refresh(tmp_path, W, progress=said.append)["p3"]
     assert got["dip"]["flagged"] is True and got["dip"]["Q_trusted"] == 7976.0
+    # this spectrum has no samples (points): its judged estimates are kept, and it says so
+    assert len(said) == 1 and said[0].startswith("p3: ") and "kept" in said[0]
     assert json.loads((tmp_path / "converge.json").read_text())["p3"] == got

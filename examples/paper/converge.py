@@ -104,7 +104,7 @@ def main(argv=None) -> int:
         return 2
     if args.refresh:
         if comm.rank == 0:
-            done = refresh(Path(args.results) / "converge", opt.W)
+            done = refresh(Path(args.results) / "converge", opt.W, progress=print)
             print(f"rebuilt the summaries of {', '.join(done)} from their spectra")
         return 0
     models = [m for m in args.models.split(",") if m]

@@ -224,13 +224,14 @@ def _linewidth(dip: dict) -> float:
     return dip["W0"] / (dip.get("Q_trusted") or dip["Q_fwhm"])
 
 
-def refresh(outdir, W: float) -> dict:
+def refresh(outdir, W: float, progress=None) -> dict:
     """Rebuild every model's summary in ``outdir/converge.json`` from its saved spectrum.
 
     No solving: for when the summary's or a spectral Q estimate's definition changed after
     the runs (each ``spectrum.json`` gets its estimates derived again,
     :func:`pncdolfinx.spectrum.reestimate`). The dofs, timings and cavity modes of each
-    model are kept.
+    model are kept. A spectrum saved without its samples keeps its saved estimates (they
+    cannot be derived again); ``progress(message)`` names each such model.
     """
     from pncdolfinx.spectrum import reestimate
 
@@ -241,8 +242,14 @@ def refresh(outdir, W: float) -> dict:
         spec = out / name / "spectrum.json"
         if not spec.exists():
             continue
-        data = reestimate(json.loads(spec.read_text()))
-        write_json(spec, data)
+        saved = json.loads(spec.read_text())
+        data = reestimate(saved)
+        if data is saved:
+            if progress:
+                progress(f"{name}: {spec} has no saved samples: its Q estimates are kept "
+                         "as they were judged, not derived again")
+        else:
+            write_json(spec, data)
         modes = s.get("cavity_modes") or [  # summaries older than cavity_modes: the sweep's
             {k: m[k] for k in ("W0", "Q", "fraction")} for m in data.get("modes", [])
             if all(k in m for k in ("W0", "Q", "fraction"))] or (
