@@ -14,6 +14,21 @@ from pncdolfinx import _stack  # noqa: F401  (dolfinx_solver before dolfinx)
 ROOT = Path(__file__).resolve().parents[1]
 
 
+#: The suite's longest tests (450, 380 and 260 s of CI's last rehearsal, on 2 workers),
+#: by node id. They run first: last in collection order, the longest ran alone at the end
+#: of the run while the other worker idled (7 of CI's 63 minutes).
+LONGEST = ("tests/test_sidebands.py::test_convergence_of_a_design_over_models",
+           "tests/test_optimize.py::test_real_optimization_lowers_the_output_energy",
+           "tests/test_pixels.py::test_pixel_and_gmsh_cavities_agree_within_discretisation"
+           "[inplane]")
+
+
+def pytest_collection_modifyitems(config, items):
+    """Move the :data:`LONGEST` tests to the front (the same order on every worker)."""
+    rank = {nodeid: k for k, nodeid in enumerate(LONGEST)}
+    items.sort(key=lambda item: rank.get(item.nodeid, len(LONGEST)))  # (stable)
+
+
 @pytest.fixture(scope="session")
 def mesh_cache(tmp_path_factory):
     """A mesh cache folder shared by the tests of one run (and by its xdist workers).
