@@ -16,7 +16,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 #: The suite's longest tests (450, 380 and 260 s of CI's last rehearsal, on 2 workers),
 #: by node id. They run first: last in collection order, the longest ran alone at the end
-#: of the run while the other worker idled (7 of CI's 63 minutes).
+#: of the run while the other worker idled (that rehearsal: 111 min of CPU in 63 min of
+#: 2 cores, set-up included).
 LONGEST = ("tests/test_sidebands.py::test_convergence_of_a_design_over_models",
            "tests/test_optimize.py::test_real_optimization_lowers_the_output_energy",
            "tests/test_pixels.py::test_pixel_and_gmsh_cavities_agree_within_discretisation"
