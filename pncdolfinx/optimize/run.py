@@ -386,11 +386,11 @@ def _setup_note(evaluator) -> str:
         return ""
     other = sum(bool(i.get("cached")) and bool(i.get("other_group")) for i in info)
     earlier = sum(bool(i.get("cached")) for i in info) - other
-    parts = [f"{len(info) - other - earlier} made here"]
+    said = [f"{len(info) - other - earlier} made here"]
     if other:
-        parts.append(f"{other} by another evaluation group")
-    parts.append(f"{earlier} from the cache")
-    return f" ({len(info)} condensation(s): {', '.join(parts)})"
+        said.append(f"{other} by another evaluation group")
+    said.append(f"{earlier} from the cache")
+    return f" ({len(info)} condensation(s): {', '.join(said)})"
 
 
 def run_optimization(cfg, opt: Optimization, *, comm, outdir, evaluator_factory,
