@@ -132,6 +132,29 @@ def test_paper_configs_load(config):
     assert config.stem.startswith("fig") and config.read_text().startswith("# Fig.")
 
 
+CHECKPOINTS = CONFIGS / "checkpoints"
+
+
+@pytest.mark.parametrize("ckpt", sorted(CHECKPOINTS.glob("*/checkpoint.json")),
+                         ids=lambda p: p.parent.name)
+def test_committed_checkpoint_resumes_under_its_config(ckpt):
+    """A GA run committed part-way (examples/paper/checkpoints/<config stem>/) still
+    resumes: its checksum holds, and its key is the one its config gives today, so a
+    change to the config or to the run key cannot strand it unnoticed."""
+    from pncdolfinx.config import load_config, load_study
+    from pncdolfinx.geometry.design import gene_count
+    from pncdolfinx.optimize.checkpoint import resume
+    from pncdolfinx.optimize.run import run_key
+
+    config = CONFIGS / f"{ckpt.parent.name}.toml"
+    assert config.exists(), f"{ckpt} names no config {config.name}"
+    cfg, opt = load_config(config), load_study(config, "optimize")
+    ga, extra = resume(ckpt, run_key(cfg, opt))  # CheckpointError on a stale key
+    assert ga.generation > 0 and extra["stage"] in (0, 1)
+    N = opt.N * (2 if extra["stage"] else 1)  # the stage's pixels per side
+    assert ga.population.shape == (opt.population, gene_count(N))
+
+
 def _collect():
     import importlib.util
 
