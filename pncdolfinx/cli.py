@@ -359,7 +359,8 @@ def cmd_optimize(args) -> int:
                              resume=args.resume, progress=say, config_key=run_key(cfg, opt))
     else:
         result = run_optimization(cfg, opt, comm=comm, outdir=out,
-                                  evaluator_factory=evaluator_factory(args.cache, world=comm),
+                                  evaluator_factory=evaluator_factory(args.cache, world=comm,
+                                                                      progress=say),
                                   resume=args.resume, config_key=run_key(cfg, opt),
                                   progress=say)
     if comm.rank == 0:

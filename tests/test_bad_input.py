@@ -500,6 +500,26 @@ def test_the_set_up_note_counts_cached_condensations():
         " (3 condensation(s): 2 made here, 1 from the cache)"  # the target counted once
 
 
+def test_the_set_up_tells_of_each_frequency_as_it_is_done():
+    """One evaluation group: a line per frequency (the minutes of a cold set-up are not
+    silent), saying which condensations were made and which were read from the cache."""
+    from types import SimpleNamespace as NS
+
+    from pncdolfinx.optimize.run import _shared_setup
+
+    said = []
+    built = _shared_setup(lambda W: NS(precompute_info={"cached": W != 0.5}, W=W),
+                          [0.5, 0.49, 0.51], None, None, shared=True, progress=said.append)
+    assert [b.W for b in built] == [0.5, 0.49, 0.51] and len(said) == 3
+    assert "W = 0.5 (target, 1 of 3) set up in" in said[0]
+    assert said[0].endswith("its condensation made")
+    assert "W = 0.49 (sideband, 2 of 3)" in said[1]
+    assert said[1].endswith("its condensation read from the cache")
+    said.clear()  # an evaluator without a condensation (the full one) is only timed
+    _shared_setup(lambda W: NS(), [0.5], None, None, shared=False, progress=said.append)
+    assert len(said) == 1 and said[0].endswith(" s"), said
+
+
 @pytest.mark.mpi
 def test_a_damaged_evaluation_log_on_two_ranks_does_not_hang(tmp_path):
     from conftest import run_mpi

@@ -250,12 +250,14 @@ from pncdolfinx.optimize.run import Optimization, make_evaluator
 world = MPI.COMM_WORLD
 opt = Optimization(polarization="sh", W=0.5958, N=30, evaluator="condensed", q_min=200.0,
                    generations=1)
-ev = make_evaluator(tiny_filter(30), opt, MPI.COMM_SELF, 30, cache=sys.argv[1], world=world)
+said = []
+ev = make_evaluator(tiny_filter(30), opt, MPI.COMM_SELF, 30, cache=sys.argv[1], world=world,
+                    progress=said.append)
 parts = [ev.main, *ev.sides]
 mine = [not p.precompute_info["cached"] for p in parts]
 other = [bool(p.precompute_info.get("other_group")) for p in parts]
 S = [float(abs(p.S).sum()) for p in parts]
-got = world.gather({"built": mine, "other": other, "S": S}, root=0)
+got = world.gather({"built": mine, "other": other, "S": S, "said": said}, root=0)
 if world.rank == 0:
     print(json.dumps({"ranks": got}))
 """
@@ -270,3 +272,13 @@ def test_evaluation_groups_share_the_condensations_out(tmp_path):
     # each rank knows which ones the other condensed in this run (the set-up note's count)
     assert [r["other"] for r in got] == [[False, True, False], [True, False, True]]
     assert got[0]["S"] == got[1]["S"]
+    # each rank tells of each frequency as it is set up: its own share first, then the rest
+    for rank, order in ((0, [0, 2, 1]), (1, [1, 0, 2])):
+        said = got[rank]["said"]
+        assert len(said) == 3, said
+        for line, i in zip(said, order, strict=True):
+            made = got[rank]["built"][i]  # its own share, on a cold cache
+            assert f"({'target' if i == 0 else 'sideband'}, {i + 1} of 3" in line, line
+            assert (f"group {rank + 1} of 2's share" in line) == made, line
+            assert line.endswith("condensation made" if made else
+                                 "condensation read from the cache"), line

@@ -248,7 +248,7 @@ def run_key(cfg, opt: Optimization) -> str:
 
 
 def make_evaluator(cfg, opt: Optimization, comm, N: int, *, cache=None, world=None,
-                   condense: bool = True):
+                   condense: bool = True, progress=None):
     """The evaluator that ``opt.evaluator`` names, for the design cell at N x N.
 
     The pixel evaluator meshes the cell on the finest grid of all stages (2N when the GA
@@ -263,6 +263,9 @@ def make_evaluator(cfg, opt: Optimization, comm, N: int, *, cache=None, world=No
     ``condense=False`` (the pixel and condensed evaluators): the exterior without its
     condensation, for :meth:`~pncdolfinx.optimize.condensed.CondensedEvaluator.glued_device`
     only (minutes less set-up when the condensation is not cached).
+
+    ``progress``: called with a line as each of this group's frequencies is set up (the
+    condensations take minutes each when not cached).
     """
     import dataclasses
 
@@ -288,30 +291,43 @@ def make_evaluator(cfg, opt: Optimization, comm, N: int, *, cache=None, world=No
 
         freqs += list(sideband_frequencies(opt.W, opt.q_min))
     built = _shared_setup(lambda W: cls(c, opt.polarization, W, **kw), freqs, comm, world,
-                          shared=opt.evaluator != "full")
+                          shared=opt.evaluator != "full", progress=progress)
     if not opt.q_min:
         return built[0]
     return SidebandEvaluator(built[0], built[1:], q_min=opt.q_min)
 
 
-def _shared_setup(build, freqs: list[float], group, world, *, shared: bool) -> list:
+def _shared_setup(build, freqs: list[float], group, world, *, shared: bool,
+                  progress=None) -> list:
     """``build(W)`` for every W, the condensations shared out among the evaluation groups.
 
     With several groups on ``world``, group k first builds the frequencies k, k + n, ...
     (their condensations go to the cache), all groups wait for each other, and then build
     the rest, which read the cache. An error in any group's share is raised on every rank
-    (no rank is left waiting).
+    (no rank is left waiting). ``progress`` (called on every rank; it prints where it
+    chooses) hears of each frequency this group sets up, as it is done.
     """
+
+    def timed(i: int, W: float, share: str = ""):
+        t0 = time.perf_counter()
+        ev = build(W)
+        if progress:
+            how = {True: ", its condensation read from the cache",
+                   False: ", its condensation made"}.get(_cached(ev), "")
+            progress(f"  W = {W:.7g} ({'target' if i == 0 else 'sideband'}, {i + 1} of "
+                     f"{len(freqs)}{share}) set up in {time.perf_counter() - t0:.0f} s{how}")
+        return ev
+
     n_groups = world.size // group.size if (shared and world is not None) else 1
     if n_groups <= 1:
-        return [build(W) for W in freqs]
+        return [timed(i, W) for i, W in enumerate(freqs)]
     color = world.rank // group.size
     built: dict[int, object] = {}
     error = None
     try:
         for i, W in enumerate(freqs):
             if i % n_groups == color:
-                built[i] = build(W)
+                built[i] = timed(i, W, f"; group {color + 1} of {n_groups}'s share")
     except Exception as e:  # re-raised below, once the other groups know
         error = e
     errors = world.allgather(None if error is None else
@@ -331,7 +347,7 @@ def _shared_setup(build, freqs: list[float], group, world, *, shared: bool) -> l
         if i in built:
             out.append(built[i])
             continue
-        ev = build(W)
+        ev = timed(i, W)
         if i in fresh and isinstance(getattr(ev, "precompute_info", None), dict):
             ev.precompute_info["other_group"] = True  # (read from the cache another group wrote)
         out.append(ev)
@@ -344,15 +360,16 @@ def _cached(evaluator) -> bool | None:
     return bool(info.get("cached")) if isinstance(info, dict) else None
 
 
-def evaluator_factory(cache=None, world=None):
+def evaluator_factory(cache=None, world=None, progress=None):
     """The ``evaluator_factory`` of :func:`run_optimization` that ``pnc optimize`` uses.
 
     ``world``: all ranks of the run, whose groups then share the condensations out
-    (:func:`make_evaluator`).
+    (:func:`make_evaluator`). ``progress``: told as each frequency is set up.
     """
 
     def factory(cfg, opt: Optimization, group, N: int):
-        return make_evaluator(cfg, opt, group, N, cache=cache, world=world)
+        return make_evaluator(cfg, opt, group, N, cache=cache, world=world,
+                              progress=progress)
 
     return factory
 
