@@ -63,6 +63,21 @@ def test_driver_improves_and_resumes_bit_for_bit(tmp_path):
     assert json.loads((tmp_path / "b/history.json").read_text())["history"] == full.history
 
 
+def test_the_checkpoint_alone_carries_a_run_to_another_folder(tmp_path):
+    """A run moved to another machine with its checkpoint.json only (the evaluation logs
+    are a cache, as under examples/paper/checkpoints/) resumes to the unbroken result."""
+    import shutil
+
+    full = run(tmp_path / "a")
+    run(tmp_path / "b", stop_after=5)
+    assert list((tmp_path / "b").glob("evaluations-*.jsonl"))
+    (tmp_path / "c").mkdir()
+    shutil.copy(tmp_path / "b" / "checkpoint.json", tmp_path / "c")
+    moved = run(tmp_path / "c", resume=True)
+    assert moved.history == full.history
+    assert np.array_equal(moved.best_design, full.best_design)
+
+
 def test_resuming_a_finished_run_sets_up_no_evaluator(tmp_path):
     """--resume of a finished GA (killed in its final spectra) needs only the design filter.
 
