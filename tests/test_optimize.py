@@ -76,6 +76,14 @@ def test_the_checkpoint_alone_carries_a_run_to_another_folder(tmp_path):
     moved = run(tmp_path / "c", resume=True)
     assert moved.history == full.history
     assert np.array_equal(moved.best_design, full.best_design)
+    # a finished run too: its history.json (which `pnc optimize` plots) is written again
+    # (its design: test_resuming_a_finished_run_sets_up_no_evaluator)
+    (tmp_path / "d").mkdir()
+    shutil.copy(tmp_path / "a" / "checkpoint.json", tmp_path / "d")
+    done = run(tmp_path / "d", resume=True)
+    assert done.best_fitness == full.best_fitness and done.history == full.history
+    assert (json.loads((tmp_path / "d/history.json").read_text())
+            == json.loads((tmp_path / "a/history.json").read_text()))
 
 
 def test_resuming_a_finished_run_sets_up_no_evaluator(tmp_path):
