@@ -580,9 +580,9 @@ def run_optimization(cfg, opt: Optimization, *, comm, outdir, evaluator_factory,
             break
     result = None
     if comm.rank == 0:
-        # (again: a finished run resumed from its checkpoint alone, in another folder, has
-        # not written it)
-        _write_history(out, stage, N, ga.history, timing, previous)
+        if not (out / "history.json").exists():  # a finished run resumed from its
+            # checkpoint alone, in another folder: no generation ran here to write it
+            _write_history(out, stage, N, ga.history, timing, previous)
         genes, best = ga.best()
         N = math.isqrt(8 * len(genes) + 1) - 1  # genes = m(m+1)/2, N = 2m
         # the design that was evaluated: the filtered one (islands removed, voids filled)
