@@ -27,7 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-from pncdolfinx import _stack  # noqa: F401  (must precede dolfinx)
+from pncdolfinx import (
+    _stack,  # noqa: F401  (must precede dolfinx)
+    jitcache,
+)
 from pncdolfinx.atomic import write_file, write_json
 from pncdolfinx.geometry.layouts import CAVITY_CELL, OUTER_SIDES, Layout, Rect, Segment
 from pncdolfinx.params import Resolution
@@ -772,7 +775,7 @@ class DeviceMesh:
             form = ufl.avg(one) * self.measure("dS")(tag)
         else:
             form = one * self.measure(kind)(tag)
-        local = dolfinx.fem.assemble_scalar(dolfinx.fem.form(form))
+        local = dolfinx.fem.assemble_scalar(jitcache.form(form))
         return float(np.real(self.mesh.comm.allreduce(local)))
 
     def summary(self) -> dict:

@@ -36,6 +36,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
+from pncdolfinx import jitcache
 from pncdolfinx.analysis.symmetry import with_parity
 from pncdolfinx.geometry.devices import device_layout
 from pncdolfinx.optimize.evaluate import Evaluation, Evaluator, model_key, reference_energy
@@ -205,7 +206,7 @@ class CondensedEvaluator(Evaluator):
         B_E = _to_scipy(_assembled(bf * dx))
         B_out = _to_scipy(_assembled(ufl.avg(bf) * dS))
         one = dolfinx.fem.Constant(dm.mesh, dolfinx.default_scalar_type(1.0))
-        area = float(np.real(dolfinx.fem.assemble_scalar(dolfinx.fem.form(one * dx))))
+        area = float(np.real(dolfinx.fem.assemble_scalar(jitcache.form(one * dx))))
         rows = np.unique(np.concatenate([sp.find(B_E)[0], sp.find(B_E)[1],
                                          sp.find(B_out)[0], sp.find(B_out)[1]]))
         if np.intersect1d(rows, self.gamma).size:
@@ -340,8 +341,8 @@ class CondensedEvaluator(Evaluator):
             k, m = sh_forms(u, v, 1.0, 1.0, dx)
         else:
             k, m = inplane_forms(u, v, self.cfg.material.lam_hat, 1.0, 1.0, dx)
-        K = dolfinx.fem.assemble_matrix(dolfinx.fem.form(k)).to_scipy()
-        Mm = dolfinx.fem.assemble_matrix(dolfinx.fem.form(m)).to_scipy()
+        K = dolfinx.fem.assemble_matrix(jitcache.form(k)).to_scipy()
+        Mm = dolfinx.fem.assemble_matrix(jitcache.form(m)).to_scipy()
         coords, bs = _scalar_dofs(V)
         bnd, match, inner = self._match_gamma(coords, bs)
         return K.tocsr(), Mm.tocsr(), bnd, match, inner, V
@@ -606,6 +607,6 @@ def _assembled(form):
     import dolfinx.fem
     import dolfinx.fem.petsc
 
-    A = dolfinx.fem.petsc.assemble_matrix(dolfinx.fem.form(form))
+    A = dolfinx.fem.petsc.assemble_matrix(jitcache.form(form))
     A.assemble()
     return A

@@ -27,6 +27,7 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
+from pncdolfinx import jitcache
 from pncdolfinx.optimize.condensed import CondensedEvaluator
 from pncdolfinx.optimize.evaluate import Evaluation
 from pncdolfinx.optimize.nested import GridCondensation
@@ -151,7 +152,7 @@ class PixelCell:
             k, m = sh_forms(u, v, 1.0, 1.0, dx)
         else:
             k, m = inplane_forms(u, v, lam_hat, 1.0, 1.0, dx)
-        k_form, m_form = (dolfinx.fem.form(chi * f.integrals()[0].integrand() * dx)
+        k_form, m_form = (jitcache.form(chi * f.integrals()[0].integrand() * dx)
                           for f in (k, m))
         self._k_form, self._m_form, self._chi = k_form, m_form, chi
         self._cells_of_pixel = order.reshape(M * M, 2)

@@ -45,7 +45,10 @@ import itertools
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from pncdolfinx import _stack  # noqa: F401  (must precede dolfinx/petsc4py/slepc4py)
+from pncdolfinx import (
+    _stack,  # noqa: F401  (must precede dolfinx/petsc4py/slepc4py)
+    jitcache,
+)
 
 # isort: split
 
@@ -288,9 +291,9 @@ class BlochProblem:
 
             a = ufl.inner(sigma(u), eps(v)) * dx
         m = ufl.inner(u, v) * dx
-        self.A = dolfinx.fem.petsc.assemble_matrix(dolfinx.fem.form(a))
+        self.A = dolfinx.fem.petsc.assemble_matrix(jitcache.form(a))
         self.A.assemble()
-        self.B = dolfinx.fem.petsc.assemble_matrix(dolfinx.fem.form(m))
+        self.B = dolfinx.fem.petsc.assemble_matrix(jitcache.form(m))
         self.B.assemble()
 
         self._build_periodic_map()

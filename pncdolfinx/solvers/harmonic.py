@@ -23,7 +23,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pncdolfinx import _stack  # noqa: F401  (must precede dolfinx/petsc4py)
+from pncdolfinx import (
+    _stack,  # noqa: F401  (must precede dolfinx/petsc4py)
+    jitcache,
+)
 
 # isort: split
 
@@ -129,7 +132,7 @@ class HarmonicProblem:
             k, m = inplane_forms(u, v, self.lam, self.sx, self.sy, dx)
         self._k_form, self._m_form = k, m
         self.bcs = self._boundary_conditions(boundary or {"outer": "clamped"})
-        self._compiled = (dolfinx.fem.form(k), dolfinx.fem.form(m))
+        self._compiled = (jitcache.form(k), jitcache.form(m))
         self.low_memory = bool(low_memory)
         self._K = self._M = None
         self._w2 = self._a_form = None  # A(omega)'s own form (low memory)
@@ -183,7 +186,7 @@ class HarmonicProblem:
         ds = self.dm.measure("ds")(self.dm.facet_groups["source"])
         f = self.force_density(force)
         form = ufl.inner(f, ufl.avg(v)) * dS + ufl.inner(f, v) * ds
-        b = dolfinx.fem.petsc.assemble_vector(dolfinx.fem.form(form))
+        b = dolfinx.fem.petsc.assemble_vector(jitcache.form(form))
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         dolfinx.fem.petsc.set_bc(b, self.bcs)
         total = self.comm.allreduce(len(self.dm.facets("source")))
@@ -263,7 +266,7 @@ class HarmonicProblem:
         """A(omega) assembled from the form k - omega^2 m (into ``A``, of its pattern, if given)."""
         if self._a_form is None:
             self._w2 = dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(0.0))
-            self._a_form = dolfinx.fem.form(self._k_form - self._w2 * self._m_form)
+            self._a_form = jitcache.form(self._k_form - self._w2 * self._m_form)
         self._w2.value = omega**2
         # (diagonal 1 on the constrained rows: K's 1 minus omega^2 times M's 0)
         if A is None:
@@ -367,7 +370,7 @@ class HarmonicProblem:
 
     # ------------------------------------------------------------------ energy
     def _scalar(self, form) -> complex:
-        local = dolfinx.fem.assemble_scalar(dolfinx.fem.form(form))
+        local = dolfinx.fem.assemble_scalar(jitcache.form(form))
         return complex(self.comm.allreduce(local))
 
     def line_flux(self, u, omega: float, group: str, normal=(1.0, 0.0)) -> float:

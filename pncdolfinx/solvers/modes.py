@@ -14,7 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pncdolfinx import _stack  # noqa: F401  (must precede dolfinx/petsc4py/slepc4py)
+from pncdolfinx import (
+    _stack,  # noqa: F401  (must precede dolfinx/petsc4py/slepc4py)
+    jitcache,
+)
 
 # isort: split
 
@@ -70,7 +73,7 @@ def _energy(problem, u, groups) -> float:
     if not tags:
         return 0.0
     form = ufl.inner(u, u) * problem.dm.measure("dx")(tags)
-    local = dolfinx.fem.assemble_scalar(dolfinx.fem.form(form))
+    local = dolfinx.fem.assemble_scalar(jitcache.form(form))
     return float(np.real(problem.comm.allreduce(local)))
 
 
