@@ -384,3 +384,23 @@ def test_collect_counts_the_pixels_a_design_differs_in_up_to_its_symmetry(tmp_pa
     assert "two: 2 of 36 pixels (5.6%)" in line
     assert f"solid {100 * ref.mean():.1f}%" in line
     assert collect.pixels_differing({"two": case("two", other)}, "ref") is None
+
+
+@pytest.mark.parametrize("fig", ["fig03c", "fig14a", "fig14a_sym"])
+def test_collect_tells_a_distorted_width_from_distorted_wings(tmp_path, fig):
+    """A flagged dip whose FWHM agrees with its pole is not said to have a FWHM off its Q.
+
+    Rebuilt from numbers.json alone, each block's footnotes are the document's.
+    """
+    collect = _collect()
+    assert collect._width_is_q({"Q_fwhm": 160228, "Q_rational": 159370, "Q_eigen": 159370})
+    assert not collect._width_is_q({"Q_fwhm": 32284, "Q_rational": 61290, "Q_eigen": 61290})
+    assert not collect._width_is_q({"Q_fwhm": 1e5})  # nothing to compare it with
+    (tmp_path / fig / "converge").mkdir(parents=True)
+    (tmp_path / fig / "converge" / "converge.json").write_text("{}")
+    _, table = collect.optimized(tmp_path, fig, json.loads(NUMBERS.read_text())[fig])
+    notes = [ln for ln in table.splitlines() if ln.startswith("(!)")]
+    assert any("agree within 5%" in ln for ln in notes)
+    assert any("its FWHM is not its Q" in ln for ln in notes) == (fig != "fig14a_sym")
+    doc = (ROOT / "docs" / "reproduction.md").read_text()
+    assert all(ln in doc for ln in notes)

@@ -54,6 +54,16 @@ MODEL_NAMES = {"optimizer": "optimizer's model (pixel cavity glued to the exteri
                "h_sym": "finer mesh, P2, mirror halves"}
 
 
+def _width_is_q(d: dict, tol: float = 0.05) -> bool:
+    """Does a flagged dip's FWHM agree with its pole (rational fit, eigenfrequency)?
+
+    Then the Fano fit or the cavity intensity (the line's wings) set the flag of
+    ``spectrum.q_agreement``, not its width.
+    """
+    core = [d[k] for k in ("Q_fwhm", "Q_rational", "Q_eigen") if d.get(k)]
+    return len(core) > 1 and max(core) / min(core) - 1 <= tol
+
+
 def _mode_text(c: dict) -> str:
     """``0.5976828 (Q 287,667, odd)``: a cavity mode, with its parity when it has one."""
     from pncdolfinx.analysis.symmetry import parity_label
@@ -195,10 +205,17 @@ def optimized(res: Path, fig: str, before: dict | None = None) -> tuple[dict, st
             f"{_fmt(d.get('Q_rational'), ',.0f')} | {_fmt(d.get('fano_q'), '.3g')} | "
             f"{_fmt(s.get('T_target'))} | {_fmt(s.get('shift_linewidths'), '+.2f')} |")
     lines += [head, *rows]
-    if any(s.get("dip", {}).get("flagged") for s in models.values()):
+    flagged = {n: s["dip"] for n, s in models.items() if s.get("dip", {}).get("flagged")}
+    if any(not _width_is_q(d) for d in flagged.values()):
         lines += ["", "(!) the Q estimates of this line disagree by more than 20% (a "
                   "neighbouring resonance distorts it): its FWHM is not its Q; the complex "
                   "eigenfrequency's Q is the one to read."]
+    wings = [MODEL_NAMES.get(n, n) for n, d in flagged.items() if _width_is_q(d)]
+    if wings:
+        lines += ["", f"(!) {'; '.join(wings)}: the Fano fit's or the cavity intensity's "
+                  "Q departs by more than 20% from the others, while the FWHM, the rational "
+                  "fit's pole and the complex eigenfrequency agree within 5%: a neighbouring "
+                  "resonance distorts the line's wings, not its width."]
     several = {n: m["cavity_modes"] for n, m in models.items()
                if len(m.get("cavity_modes", [])) > 1}
     if several:  # 3c: R_A and R_B, on every model
