@@ -23,7 +23,7 @@ from pncdolfinx import _stack  # noqa: F401
 
 __all__ = ["clear_unfinished", "form"]
 
-_CLAIM = re.compile(r"remove (\S+\.c)\)")
+_CLAIM = re.compile(r"remove (.+?\.c)\) or increase")  # FFCx's TimeoutError names it
 _cleared: set[str] = set()
 
 

@@ -26,12 +26,13 @@ def _unique_mass_form():
 def test_a_compile_killed_between_claim_and_mark_is_redone(tmp_path):
     import dolfinx
 
-    opts = {"cache_dir": str(tmp_path), "timeout": 2}
+    folder = tmp_path / "jit cache"  # (a space in the path FFCx's message names)
+    opts = {"cache_dir": str(folder), "timeout": 2}
     a, c = _unique_mass_form()
     jitcache.form(a, jit_options=opts)
-    (claim,) = tmp_path.glob("libffcx_forms_*.c")
+    (claim,) = folder.glob("libffcx_forms_*.c")
     # what a kill -9 right after FFCx's claim leaves: the claim alone, empty
-    for f in tmp_path.glob(claim.stem + ".*"):
+    for f in folder.glob(claim.stem + ".*"):
         f.unlink()
     claim.touch()
     with pytest.raises(TimeoutError, match="timed out"):  # plain DOLFINx is stuck on it
