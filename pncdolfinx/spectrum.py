@@ -32,6 +32,7 @@ from pncdolfinx.params import DeviceConfig, Sweep, omega_hat_from_W
 
 __all__ = [
     "MIN_ELEMENTS_PER_WAVELENGTH",
+    "POLE_TOL",
     "DeviceModel",
     "ModeRecord",
     "PMLCheck",
@@ -44,6 +45,7 @@ __all__ = [
     "harmonic_problem",
     "measure",
     "model_key",
+    "pole_spread",
     "power_balance",
     "q_agreement",
     "reference_problem",
@@ -1036,8 +1038,21 @@ def compute_spectrum(cfg: DeviceConfig, sweep: Sweep, *, comm=None, cache=None,
     return spec
 
 
+POLE_TOL = 0.05  # how far a line's FWHM may depart from its pole before it is not its Q
+
+
+def pole_spread(qs: dict) -> float | None:
+    """Relative spread of a line's FWHM Q and its poles' (``rational``, ``eigen``) Q.
+
+    ``qs`` maps estimate names to Q values (absent or None: not estimated). ``None`` when
+    there is no FWHM or nothing to compare it with.
+    """
+    core = [qs[k] for k in ("fwhm", "rational", "eigen") if qs.get(k)]
+    return max(core) / min(core) - 1 if qs.get("fwhm") and len(core) > 1 else None
+
+
 def q_agreement(est: dict, r: Resonance, min_samples: int, tol: float = 0.2,
-                pole_tol: float = 0.05) -> dict:
+                pole_tol: float = POLE_TOL) -> dict:
     """Do the Q estimates of one resonance agree? Which one to trust, why.
 
     Flagged when the five estimates spread by more than ``tol``, or when the FWHM of the
@@ -1050,8 +1065,7 @@ def q_agreement(est: dict, r: Resonance, min_samples: int, tol: float = 0.2,
     qs = {k: est[k]["Q"] for k in ("fwhm", "fano", "rational", "intensity", "eigen")
           if isinstance(est.get(k), dict) and "Q" in est[k] and est[k]["Q"] > 0}
     spread = max(qs.values()) / min(qs.values()) - 1 if len(qs) > 1 else 0.0
-    core = [qs[k] for k in ("fwhm", "rational", "eigen") if k in qs]
-    pole_spread = max(core) / min(core) - 1 if "fwhm" in qs and len(core) > 1 else 0.0
+    width = pole_spread(qs) or 0.0
     if est.get("own_pole") is False:
         return {"spread": spread, "flag": True, "trust": "none", "Q": None,
                 "why": "no pole of its own: an interference extremum between neighbouring "
@@ -1066,8 +1080,8 @@ def q_agreement(est: dict, r: Resonance, min_samples: int, tol: float = 0.2,
     else:
         trust, why = "none", (f"only {r.samples_in_fwhm} samples in the FWHM: the line is "
                               "unresolved")
-    return {"spread": spread, "pole_spread": pole_spread,
-            "flag": spread > tol or pole_spread > pole_tol or trust == "none",
+    return {"spread": spread, "pole_spread": width,
+            "flag": spread > tol or width > pole_tol or trust == "none",
             "trust": trust, "why": why, "Q": qs.get(trust) if trust != "none" else None}
 
 

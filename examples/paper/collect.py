@@ -54,14 +54,16 @@ MODEL_NAMES = {"optimizer": "optimizer's model (pixel cavity glued to the exteri
                "h_sym": "finer mesh, P2, mirror halves"}
 
 
-def _width_is_q(d: dict, tol: float = 0.05) -> bool:
+def _width_is_q(d: dict) -> bool:
     """Does a flagged dip's FWHM agree with its pole (rational fit, eigenfrequency)?
 
     Then the Fano fit or the cavity intensity (the line's wings) set the flag of
     ``spectrum.q_agreement``, not its width.
     """
-    core = [d[k] for k in ("Q_fwhm", "Q_rational", "Q_eigen") if d.get(k)]
-    return len(core) > 1 and max(core) / min(core) - 1 <= tol
+    from pncdolfinx.spectrum import POLE_TOL, pole_spread
+
+    width = pole_spread({k: d.get(f"Q_{k}") for k in ("fwhm", "rational", "eigen")})
+    return width is not None and width <= POLE_TOL
 
 
 def _mode_text(c: dict) -> str:
