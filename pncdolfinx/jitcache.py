@@ -71,7 +71,7 @@ def form(ufl_form, jit_options: dict | None = None, **kwargs):
     folder, timeout = _options(jit_options)
     if str(folder) not in _cleared:
         _cleared.add(str(folder))
-        for claim in clear_unfinished(folder):
+        for claim in clear_unfinished(folder, older_than=timeout):
             warnings.warn(f"JIT cache: removed {claim.name}, a compile left unfinished by a "
                           "killed run", RuntimeWarning, stacklevel=2)
     try:

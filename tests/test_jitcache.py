@@ -60,16 +60,17 @@ def test_only_abandoned_claims_are_cleared(tmp_path):
 
 
 def test_the_first_compile_of_a_process_clears_abandoned_claims(tmp_path, monkeypatch):
-    stale = tmp_path / "libffcx_forms_stale.c"
-    stale.touch()
-    old = time.time() - 1000
-    os.utime(stale, (old, old))
+    """Abandoned by the timeout of the options the form is compiled with."""
+    stale, recent = tmp_path / "libffcx_forms_stale.c", tmp_path / "libffcx_forms_recent.c"
+    for claim, age in ((stale, 1000), (recent, 500)):
+        claim.touch()
+        os.utime(claim, (time.time() - age, time.time() - age))
     monkeypatch.setattr(jitcache, "_cleared", set())
     a, _ = _unique_mass_form()
     with pytest.warns(RuntimeWarning, match="removed libffcx_forms_stale.c, a compile left "
                       "unfinished by a killed run"):
         jitcache.form(a, jit_options={"cache_dir": str(tmp_path), "timeout": 600})
-    assert not stale.exists()
+    assert not stale.exists() and recent.exists()  # 500 s: within this run's wait of 600 s
 
 
 def test_the_claim_is_cleared_and_compiled_again_on_two_ranks(tmp_path):
