@@ -40,6 +40,8 @@ PAPER = {
     "fig09b": {"W": 0.5243017, "Q": 123381},
     "fig09c": {"W": 0.6102969},
     "fig11": {"W": 0.5976896, "efficiency": 0.86, "Q": 1562581},
+    "fig11_sym": {"W": 0.5976896, "efficiency": 0.86, "Q": 1562581},  # 11 again: paper
+    # scale, q_min 2e5, scored on the exterior meshed as mirror halves
     "fig14a": {"W": 0.5979998, "efficiency": 0.92, "Q": 218442},
     "fig14a_sym": {"W": 0.5979998, "efficiency": 0.92, "Q": 218442},  # 14a again: paper
     # scale, q_min 2e5, scored on the exterior meshed as mirror halves
